@@ -1,0 +1,51 @@
+# tirepipe: every target builds its own environment first (make setup is idempotent).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEMO_LOGS ?= demo/logs
+DEMO_OUT ?= demo/out
+LOGS ?= $(DEMO_LOGS)
+OUT ?= $(DEMO_OUT)
+SEED ?= 1
+
+export RERUN_TELEMETRY_ENABLED := false
+export MPLBACKEND := Agg
+
+.PHONY: setup demo test bench lint run ingest features report clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip==25.3
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: setup
+	$(BIN)/tirepipe generate --campaign demo --seed $(SEED) $(DEMO_LOGS)
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+bench: setup
+	$(BIN)/python -m benchmarks
+
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+run: setup
+	$(BIN)/tirepipe run $(LOGS) --out $(OUT)
+
+ingest: setup
+	$(BIN)/tirepipe ingest $(LOGS) --out $(OUT)
+
+features: setup
+	$(BIN)/tirepipe features $(OUT)
+
+report: setup
+	$(BIN)/tirepipe report $(OUT)
+
+clean:
+	rm -rf $(OUT)

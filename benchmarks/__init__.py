@@ -1,0 +1,1 @@
+"""Benchmarks of tirepipe's hot paths, each against a baseline measured in the same process."""

@@ -1,0 +1,1 @@
+"""The synthetic test-campaign generator: physics with ground truth, written in real log formats."""

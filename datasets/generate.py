@@ -1,0 +1,146 @@
+"""``tirepipe generate``: simulate a campaign and write its log folder.
+
+Every run is written into a hidden temporary folder and renamed into place when complete, so an
+interrupted generation never leaves a half-written run; ``campaign.toml`` is written last.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import tomli_w
+
+from datasets.campaign_file import campaign_document, run_entry
+from datasets.campaigns import get_campaign
+from datasets.errors import DatasetError
+from datasets.model import SimulatedRun
+from datasets.simulate import NoiseModel, calibrate_noise, simulate_run
+from datasets.writers import write_raw_files
+from datasets.writers.atomic import atomic_path
+
+CAMPAIGN_FILE = "campaign.toml"
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    run_id: str
+    files: tuple[str, ...]
+    bytes_written: int
+    seconds: float
+    revolutions: int
+    contact_angle_deg: tuple[float, float]
+    contact_length_m: tuple[float, float]
+    fz_n: tuple[float, float]
+
+
+def _write_parquet(table, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+
+
+def _write_json(data: dict, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def write_truth(run: SimulatedRun, noise: NoiseModel, truth_dir: Path) -> list[Path]:
+    """Ground truth of one run: revolutions, signals, clock offsets and run conditions."""
+    truth_dir.mkdir(parents=True, exist_ok=True)
+    paths = [
+        truth_dir / "revolutions.parquet",
+        truth_dir / "signals.parquet",
+        truth_dir / "clock_offsets.json",
+        truth_dir / "run.json",
+    ]
+    _write_parquet(run.truth_revolutions, paths[0])
+    _write_parquet(run.truth_signals, paths[1])
+    _write_json(
+        {
+            "description": "device clock = DAQ clock + offset (s); the truth tables use the DAQ clock",
+            "offsets_s": run.clock_offsets_s,
+        },
+        paths[2],
+    )
+    _write_json(
+        {
+            "run_id": run.run_id,
+            "conditions": run.conditions,
+            "noise": {
+                "white_density_m2_s4_hz": noise.white_density,
+                "mains_amplitude_m_s2": noise.mains_amplitude,
+            },
+        },
+        paths[3],
+    )
+    return paths
+
+
+def _replace_dir(tmp_dir: Path, final_dir: Path) -> None:
+    old = final_dir.with_name(f".old-{final_dir.name}-{os.getpid()}")
+    if final_dir.exists():
+        final_dir.rename(old)
+    tmp_dir.rename(final_dir)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def _range(values: np.ndarray) -> tuple[float, float]:
+    if len(values) == 0:
+        return (float("nan"), float("nan"))
+    return (float(np.min(values)), float(np.max(values)))
+
+
+def generate_campaign(
+    name: str, seed: int, logdir: Path, progress: Callable[[RunSummary], None] | None = None
+) -> list[RunSummary]:
+    """Simulate campaign ``name`` with ``seed`` and write it to ``logdir``; returns one summary per run."""
+    campaign = get_campaign(name)
+    logdir.mkdir(parents=True, exist_ok=True)
+    noise = calibrate_noise(campaign, seed)
+    summaries: list[RunSummary] = []
+    entries: list[dict[str, object]] = []
+    for index, spec in enumerate(campaign.runs):
+        started = time.perf_counter()
+        run = simulate_run(spec, campaign, index, noise, seed)
+        tmp_dir = logdir / f".tmp-{spec.run_id}-{os.getpid()}"
+        if tmp_dir.exists():
+            shutil.rmtree(tmp_dir)
+        tmp_dir.mkdir()
+        try:
+            files = write_raw_files(run, tmp_dir) + write_truth(run, noise, tmp_dir / "truth")
+            _replace_dir(tmp_dir, logdir / spec.run_id)
+        except BaseException:
+            shutil.rmtree(tmp_dir, ignore_errors=True)
+            raise
+        final = logdir / spec.run_id
+        rel = tuple(sorted(str(p.relative_to(tmp_dir)) for p in files))
+        revs = run.truth_revolutions
+        summary = RunSummary(
+            run_id=spec.run_id,
+            files=rel,
+            bytes_written=sum((final / r).stat().st_size for r in rel if (final / r).is_file()),
+            seconds=time.perf_counter() - started,
+            revolutions=revs.num_rows,
+            contact_angle_deg=_range(revs.column("contact_angle_deg").to_numpy()),
+            contact_length_m=_range(revs.column("contact_length_m").to_numpy()),
+            fz_n=_range(revs.column("fz_n").to_numpy()),
+        )
+        summaries.append(summary)
+        entries.append(run_entry(spec, run))
+        if progress is not None:
+            progress(summary)
+    try:
+        document = tomli_w.dumps(campaign_document(campaign, seed, entries))
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"campaign {name!r}: cannot write {CAMPAIGN_FILE}: {exc}") from exc
+    with atomic_path(logdir / CAMPAIGN_FILE) as tmp:
+        tmp.write_text(document)
+    return summaries

@@ -1,0 +1,130 @@
+"""Data objects passed from the simulation to the format writers.
+
+The simulation (``datasets.simulate``) fills a :class:`SimulatedRun`; the writers in
+``datasets.writers`` turn it into the files a test car produces. All times are seconds on the
+*true* clock, which is also the DAQ clock; each other device adds its own offset
+(``clock_offsets_s``) to the timestamps it writes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyarrow as pa
+
+WHEELS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
+
+
+@dataclass(frozen=True)
+class DaqChannel:
+    """One analog (or counter) channel of the DAQ.
+
+    ``values`` holds what the DAQ stored: volts already quantised to the 16-bit ADC step
+    (counter channels hold integer counts, ``unit`` = "counts").
+    """
+
+    name: str
+    values: np.ndarray
+    unit: str
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class DaqRecording:
+    """Everything the NI DAQ logged during one run, sampled synchronously.
+
+    Attributes:
+        group: TDMS group / MDF channel-group name (``"DAQ"``).
+        start_time_ns: Unix epoch time of the first sample, ns, on the DAQ clock.
+        sample_rate_hz: sampling rate, Hz.
+        channels: the channels, all of the same length.
+    """
+
+    group: str
+    start_time_ns: int
+    sample_rate_hz: float
+    channels: tuple[DaqChannel, ...]
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.channels[0].values)
+
+    def time_s(self) -> np.ndarray:
+        """Sample times in seconds since ``start_time_ns``."""
+        return np.arange(self.n_samples) / self.sample_rate_hz
+
+
+@dataclass(frozen=True)
+class VehicleBus:
+    """Vehicle signals on the true clock at ``rate_hz``, the source for CAN, IMU and GPS writers.
+
+    Attributes:
+        start_time_ns: Unix epoch time of sample 0, ns, true clock.
+        rate_hz: sample rate of the arrays, Hz (the writers resample to each message's rate).
+        signals: name -> array; the names and units are listed in ``VEHICLE_SIGNALS``.
+    """
+
+    start_time_ns: int
+    rate_hz: float
+    signals: dict[str, np.ndarray]
+
+    def time_s(self) -> np.ndarray:
+        n = len(next(iter(self.signals.values())))
+        return np.arange(n) / self.rate_hz
+
+
+# name -> unit of the arrays in VehicleBus.signals (ISO 8855: x forward, y left, z up).
+VEHICLE_SIGNALS: dict[str, str] = {
+    "speed_m_s": "m/s",  # GPS (VBox) ground speed
+    "ax_m_s2": "m/s^2",  # IMU specific force, vehicle x
+    "ay_m_s2": "m/s^2",  # IMU specific force, vehicle y
+    "az_m_s2": "m/s^2",  # IMU specific force, vehicle z (about +9.81 at rest)
+    "roll_rate_rad_s": "rad/s",
+    "pitch_rate_rad_s": "rad/s",
+    "yaw_rate_rad_s": "rad/s",
+    "yaw_rad": "rad",  # heading, integrated yaw rate
+    "pos_x_m": "m",  # position on the test area, local east
+    "pos_y_m": "m",  # local north
+    "steer_wheel_angle_deg": "deg",  # measuring steering wheel, + to the left
+    "steer_wheel_rate_deg_s": "deg/s",
+    "brake_pressure_bar": "bar",
+    "brake_switch": "1",
+    "engine_torque_nm": "N*m",
+    "engine_speed_rpm": "rpm",
+    "wheel_speed_FL_kmh": "km/h",  # ABS wheel speed = omega * nominal radius
+    "wheel_speed_FR_kmh": "km/h",
+    "wheel_speed_RL_kmh": "km/h",
+    "wheel_speed_RR_kmh": "km/h",
+    "tire_pressure_FL_kpa": "kPa",  # direct TPMS reading
+    "tire_pressure_FR_kpa": "kPa",
+    "tire_pressure_RL_kpa": "kPa",
+    "tire_pressure_RR_kpa": "kPa",
+    "tire_temp_FL_c": "degC",
+    "tire_temp_FR_c": "degC",
+    "tire_temp_RL_c": "degC",
+    "tire_temp_RR_c": "degC",
+}
+
+
+@dataclass(frozen=True)
+class RunFormats:
+    """Which file formats a run is written in."""
+
+    daq: str = "tdms"  # tdms | mdf4 | csv
+    can: str = "blf"  # blf | asc
+    nav: str = "mcap"  # mcap (ROS 2 messages) | ros1 (ROS 1 .bag)
+
+
+@dataclass(frozen=True)
+class SimulatedRun:
+    """One simulated test run: raw sources plus ground truth."""
+
+    run_id: str
+    formats: RunFormats
+    daq: DaqRecording
+    vehicle: VehicleBus
+    clock_offsets_s: dict[str, float]  # device -> offset added to true time: "daq", "can", "nav"
+    truth_revolutions: pa.Table
+    truth_signals: pa.Table
+    conditions: dict[str, object] = field(default_factory=dict)

@@ -1,0 +1,234 @@
+"""IMU and GPS (VBox) logs: MCAP with ROS 2 messages, or a ROS 1 bag.
+
+Topics (rates in Hz): ``/imu/data`` ``sensor_msgs/Imu`` (100), ``/vbox/velocity``
+``geometry_msgs/TwistStamped`` (100), ``/vbox/fix`` ``sensor_msgs/NavSatFix`` (20). Each message
+carries the :class:`~datasets.model.VehicleBus` sample nearest to its true time; header stamps,
+MCAP log / publish times and bag record times are that time plus ``run.clock_offsets_s["nav"]``,
+Unix epoch ns.
+
+Messages are built once as nested dicts with ROS 2 field names (``header.seq`` is kept for ROS 1
+and ignored by the ROS 2 encoder), encoded to CDR by mcap-ros2-support for MCAP or converted to
+rosbags ROS 1 message objects for the bag.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap_ros2.writer import Writer as McapRos2Writer
+from rosbags.interfaces import Nodetype
+from rosbags.rosbag1 import Writer as Bag1Writer
+from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.store import Typestore
+
+from datasets.errors import WriterError
+from datasets.model import SimulatedRun
+from datasets.writers.atomic import atomic_path
+from datasets.writers.sampling import epoch_ns, frame_times_s, sample_signals, vehicle_duration_s
+
+NAV_FILE_NAMES: dict[str, str] = {"mcap": "nav.mcap", "ros1": "nav.bag"}
+
+# Reference point of the test area's local east/north coordinates (WGS84).
+REFERENCE_LAT_DEG = 37.2296
+REFERENCE_LON_DEG = -80.4139
+REFERENCE_ALT_M = 634.0
+
+_WGS84_A_M = 6_378_137.0
+_WGS84_E2 = 6.694379990141317e-3
+_NS_PER_S = 1_000_000_000
+
+# Fixed covariances (row-major 3x3, diagonal): IMU orientation rad^2, angular velocity (rad/s)^2,
+# linear acceleration (m/s^2)^2; GPS position m^2 (east, north, up).
+_ORIENTATION_COV = (1e-4, 1e-4, 4e-4)
+_ANGULAR_VELOCITY_COV = (2.5e-5, 2.5e-5, 2.5e-5)
+_LINEAR_ACCELERATION_COV = (1e-3, 1e-3, 1e-3)
+_POSITION_COV = (4e-4, 4e-4, 2.5e-3)
+_COVARIANCE_TYPE_DIAGONAL_KNOWN = 2
+_STATUS_FIX = 0
+_SERVICE_GPS = 1
+
+Message = dict[str, Any]
+
+
+def diagonal(values: tuple[float, float, float]) -> list[float]:
+    """Row-major 3x3 matrix with ``values`` on the diagonal."""
+    out = [0.0] * 9
+    out[0], out[4], out[8] = values
+    return out
+
+
+def local_to_geodetic(east_m: np.ndarray, north_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Flat-earth conversion of local east / north (m) around the reference point to lat / lon (deg).
+
+    Uses the WGS84 meridian and prime-vertical radii of curvature at the reference latitude.
+    """
+    phi = math.radians(REFERENCE_LAT_DEG)
+    w = 1.0 - _WGS84_E2 * math.sin(phi) ** 2
+    r_meridian = _WGS84_A_M * (1.0 - _WGS84_E2) / w**1.5
+    r_normal = _WGS84_A_M / math.sqrt(w)
+    lat = REFERENCE_LAT_DEG + np.degrees(np.asarray(north_m) / r_meridian)
+    lon = REFERENCE_LON_DEG + np.degrees(np.asarray(east_m) / (r_normal * math.cos(phi)))
+    return lat, lon
+
+
+def _header(stamp_ns: int, frame_id: str, seq: int) -> Message:
+    """``std_msgs/Header`` from a Unix epoch ns stamp."""
+    sec, nanosec = divmod(stamp_ns, _NS_PER_S)
+    return {"seq": seq, "stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame_id}
+
+
+def _imu(v: dict[str, list[float]], k: int, stamp_ns: int) -> Message:
+    """``sensor_msgs/Imu``: specific force m/s^2, body rates rad/s, orientation from the heading."""
+    half_yaw = 0.5 * v["yaw_rad"][k]
+    return {
+        "header": _header(stamp_ns, "imu_link", k),
+        "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(half_yaw), "w": math.cos(half_yaw)},
+        "orientation_covariance": diagonal(_ORIENTATION_COV),
+        "angular_velocity": {
+            "x": v["roll_rate_rad_s"][k],
+            "y": v["pitch_rate_rad_s"][k],
+            "z": v["yaw_rate_rad_s"][k],
+        },
+        "angular_velocity_covariance": diagonal(_ANGULAR_VELOCITY_COV),
+        "linear_acceleration": {"x": v["ax_m_s2"][k], "y": v["ay_m_s2"][k], "z": v["az_m_s2"][k]},
+        "linear_acceleration_covariance": diagonal(_LINEAR_ACCELERATION_COV),
+    }
+
+
+def _velocity(v: dict[str, list[float]], k: int, stamp_ns: int) -> Message:
+    """``geometry_msgs/TwistStamped``: ground speed m/s along x, yaw rate rad/s about z."""
+    return {
+        "header": _header(stamp_ns, "vbox", k),
+        "twist": {
+            "linear": {"x": v["speed_m_s"][k], "y": 0.0, "z": 0.0},
+            "angular": {"x": 0.0, "y": 0.0, "z": v["yaw_rate_rad_s"][k]},
+        },
+    }
+
+
+def _fix(v: dict[str, list[float]], k: int, stamp_ns: int) -> Message:
+    """``sensor_msgs/NavSatFix``: latitude / longitude deg, altitude m."""
+    return {
+        "header": _header(stamp_ns, "gps", k),
+        "status": {"status": _STATUS_FIX, "service": _SERVICE_GPS},
+        "latitude": v["latitude_deg"][k],
+        "longitude": v["longitude_deg"][k],
+        "altitude": REFERENCE_ALT_M,
+        "position_covariance": diagonal(_POSITION_COV),
+        "position_covariance_type": _COVARIANCE_TYPE_DIAGONAL_KNOWN,
+    }
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One published topic: name, rosbags-normalised type name, rate (Hz) and message builder."""
+
+    name: str
+    msgtype: str
+    rate_hz: float
+    build: Callable[[dict[str, list[float]], int, int], Message]
+
+
+TOPICS: tuple[Topic, ...] = (
+    Topic("/imu/data", "sensor_msgs/msg/Imu", 100.0, _imu),
+    Topic("/vbox/velocity", "geometry_msgs/msg/TwistStamped", 100.0, _velocity),
+    Topic("/vbox/fix", "sensor_msgs/msg/NavSatFix", 20.0, _fix),
+)
+
+
+@dataclass(frozen=True)
+class NavRecord:
+    """One message to log: topic index, Unix epoch ns and the message as a nested dict."""
+
+    time_ns: int
+    topic: int
+    message: Message
+
+
+def nav_records(run: SimulatedRun) -> list[NavRecord]:
+    """Every message of every topic, sorted by time (then topic)."""
+    vehicle = run.vehicle
+    offset_s = run.clock_offsets_s.get("nav", 0.0)
+    records: list[NavRecord] = []
+    for index, topic in enumerate(TOPICS):
+        times = frame_times_s(vehicle_duration_s(vehicle), topic.rate_hz, 0.0)
+        sampled = sample_signals(vehicle, times)
+        lat, lon = local_to_geodetic(sampled["pos_x_m"], sampled["pos_y_m"])
+        columns = {key: np.asarray(arr, dtype=np.float64).tolist() for key, arr in sampled.items()}
+        columns["latitude_deg"], columns["longitude_deg"] = lat.tolist(), lon.tolist()
+        stamps = epoch_ns(vehicle.start_time_ns, times, offset_s).tolist()
+        records.extend(NavRecord(t, index, topic.build(columns, k, t)) for k, t in enumerate(stamps))
+    records.sort(key=lambda r: (r.time_ns, r.topic))
+    return records
+
+
+def write_mcap(run: SimulatedRun, path: Path) -> Path:
+    """Write the nav topics as MCAP (ROS 2 profile, CDR, ``ros2msg`` schemas from rosbags Humble)."""
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    with atomic_path(path) as tmp:
+        records = nav_records(run)
+        with tmp.open("wb") as handle:
+            writer = McapRos2Writer(handle)
+            schemas = [
+                writer.register_msgdef(t.msgtype, typestore.generate_msgdef(t.msgtype, ros_version=2)[0])
+                for t in TOPICS
+            ]
+            for record in records:
+                writer.write_message(
+                    TOPICS[record.topic].name,
+                    schemas[record.topic],
+                    record.message,
+                    log_time=record.time_ns,
+                    publish_time=record.time_ns,
+                    sequence=record.message["header"]["seq"],
+                )
+            writer.finish()
+    return path
+
+
+def ros1_message(typestore: Typestore, msgtype: str, values: Message) -> object:
+    """Nested dict -> rosbags message object of ``msgtype`` (numeric arrays as numpy arrays)."""
+    _, fields = typestore.fielddefs[msgtype]
+    kwargs: dict[str, object] = {}
+    for name, (node, spec) in fields:
+        value = values[name]
+        if node == Nodetype.NAME:
+            kwargs[name] = ros1_message(typestore, spec, value)
+        elif node in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            (subnode, (basetype, _)), _size = spec
+            if subnode != Nodetype.BASE or basetype == "string":
+                raise TypeError(f"{msgtype}.{name}: only numeric arrays are supported")
+            kwargs[name] = np.asarray(value, dtype=np.dtype(basetype))
+        else:
+            kwargs[name] = value
+    return typestore.types[msgtype](**kwargs)
+
+
+def write_ros1_bag(run: SimulatedRun, path: Path) -> Path:
+    """Write the nav topics as a ROS 1 bag (v2.0, uncompressed, rosbags Noetic type store)."""
+    typestore = get_typestore(Stores.ROS1_NOETIC)
+    with atomic_path(path) as tmp:
+        records = nav_records(run)
+        with Bag1Writer(tmp) as writer:
+            connections = [writer.add_connection(t.name, t.msgtype, typestore=typestore) for t in TOPICS]
+            for record in records:
+                msgtype = TOPICS[record.topic].msgtype
+                data = typestore.serialize_ros1(ros1_message(typestore, msgtype, record.message), msgtype)
+                writer.write(connections[record.topic], record.time_ns, data)
+    return path
+
+
+_NAV_WRITERS = {"mcap": write_mcap, "ros1": write_ros1_bag}
+
+
+def write_nav(run: SimulatedRun, run_dir: Path) -> Path:
+    """Write the IMU / GPS log in ``run.formats.nav`` into ``run_dir``; returns the file path."""
+    fmt = run.formats.nav
+    if fmt not in _NAV_WRITERS:
+        raise WriterError(run_dir, f"unknown nav format {fmt!r} (expected one of {sorted(_NAV_WRITERS)})")
+    return _NAV_WRITERS[fmt](run, run_dir / NAV_FILE_NAMES[fmt])

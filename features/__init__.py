@@ -1,0 +1,1 @@
+"""Pure signal-processing functions and the per-revolution / per-window feature tables."""

@@ -1,0 +1,1 @@
+"""Readers of raw test-car logs into the canonical Parquet dataset (see CONTRACT.md)."""

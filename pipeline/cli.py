@@ -1,0 +1,112 @@
+"""The ``tirepipe`` command line (commands of CONTRACT.md).
+
+Exit codes: 0 success, 1 some input failed (the rest processed), 2 bad usage or configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from datasets.errors import DatasetError
+from pipeline import __version__
+from pipeline.errors import NotImplementedStage, PipelineError, UsageError
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser that raises :class:`UsageError` instead of exiting."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="tirepipe", description="Intelligent-tire test-car log pipeline.")
+    parser.add_argument("--version", action="version", version=f"tirepipe {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    gen = sub.add_parser("generate", help="write a synthetic test campaign with ground truth")
+    gen.add_argument("logdir", type=Path, help="folder to write the campaign into")
+    gen.add_argument("--campaign", default="demo", choices=("smoke", "demo", "full"))
+    gen.add_argument("--seed", type=int, default=1, help="random seed (same seed, same files)")
+
+    ingest = sub.add_parser("ingest", help="raw logs -> OUT/ingested/")
+    ingest.add_argument("logdir", type=Path)
+    ingest.add_argument("--out", type=Path, required=True)
+    ingest.add_argument("--config", type=Path)
+
+    for name, text in (
+        ("features", "OUT/ingested/ -> OUT/features/"),
+        ("report", "OUT/features/ -> OUT/reports/, OUT/recordings/"),
+        ("status", "what is up to date, stale, failed or quarantined"),
+    ):
+        cmd = sub.add_parser(name, help=text)
+        cmd.add_argument("out", type=Path)
+
+    run = sub.add_parser("run", help="all stages, incremental")
+    run.add_argument("logdir", type=Path)
+    run.add_argument("--out", type=Path, required=True)
+    run.add_argument("--config", type=Path)
+    run.add_argument("--workers", type=int)
+    run.add_argument("--scheduler")
+
+    validate = sub.add_parser("validate", help="compare features with a generated campaign's truth")
+    validate.add_argument("out", type=Path)
+    validate.add_argument("logdir", type=Path)
+
+    view = sub.add_parser("view", help="open a run's Rerun recording")
+    view.add_argument("run")
+    view.add_argument("--out", type=Path)
+
+    reprocess = sub.add_parser("reprocess", help="reprocess stale runs or force a stage")
+    reprocess.add_argument("out", type=Path)
+    reprocess.add_argument("--since")
+    reprocess.add_argument("--stage")
+    reprocess.add_argument("--all", action="store_true")
+    return parser
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from datasets.generate import generate_campaign
+
+    started = time.perf_counter()
+    logdir: Path = args.logdir
+
+    def report(summary) -> None:
+        angle = summary.contact_angle_deg
+        print(
+            f"  {summary.run_id:<26} {summary.revolutions:5d} revs"
+            f"  contact angle {angle[0]:5.1f}-{angle[1]:5.1f} deg"
+            f"  {summary.bytes_written / 1e6:6.1f} MB  {summary.seconds:5.1f} s",
+            flush=True,
+        )
+
+    print(f"generating campaign '{args.campaign}' (seed {args.seed}) into {logdir}", flush=True)
+    try:
+        summaries = generate_campaign(args.campaign, args.seed, logdir, progress=report)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    total = sum(s.bytes_written for s in summaries)
+    print(
+        f"wrote {len(summaries)} runs, {total / 1e6:.1f} MB, in {time.perf_counter() - started:.1f} s:"
+        f" {logdir / 'campaign.toml'} and {logdir}/<run>/ (raw logs + truth/)"
+    )
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``tirepipe`` console script; returns the exit code."""
+    try:
+        args = _build_parser().parse_args(argv)
+        if args.command == "generate":
+            return _generate(args)
+        raise NotImplementedStage(args.command)
+    except PipelineError as exc:
+        print(f"tirepipe: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except DatasetError as exc:  # names the file and what went wrong
+        print(f"tirepipe: error: {exc}", file=sys.stderr)
+        return 1

@@ -1,0 +1,1 @@
+"""Regressions, HTML report and Rerun recordings over the feature tables."""
