@@ -26,13 +26,13 @@ from datasets.params import G, TireParams
 class PatchShape:
     """Shape of the contact signature, as fractions of the contact length."""
 
-    radial_edge_width: float = 0.045  # tanh width of the radial drop at each edge
+    radial_edge_width: float = 0.07  # tanh width of the radial drop at each edge
     radial_depth: float = 0.98  # share of omega^2 R lost inside the patch
-    radial_peak_width: float = 0.06
-    radial_peak_offset: float = 0.18  # peak centre outside the edge
+    radial_peak_width: float = 0.065
+    radial_peak_offset: float = 0.22  # peak centre outside the edge
     radial_peak_amplitude: float = 0.45  # x omega^2 R, free rolling
     radial_peak_fx_gain: float = 1.2  # relative peak change per unit Fx/Fz
-    circ_peak_width: float = 0.06
+    circ_peak_width: float = 0.07
     circ_peak_amplitude: float = 0.35  # x omega^2 R
     lateral_edge_width: float = 0.12
     mode_excitation_width: float = 0.05

@@ -181,6 +181,9 @@ def _tire_channels(
     modes = liner_modes(excitation, tire_model.mode_frequencies_hz(pressure, at_daq("vx"), tire), tire, fs)
     for axis in AXES:
         acc[axis] = acc[axis] + MODE_LEAK[axis] * modes
+    # the mounted sensor is tilted slightly: its lateral axis sees a share of the radial specific
+    # force (centripetal offset and rotating gravity), the drift that seed 001 fig. 48 removes
+    acc["lat"] = acc["lat"] + campaign.sensors.misalignment_rad * acc["radial"]
     acc.update(
         theta=theta,
         omega=omega,
