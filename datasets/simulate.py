@@ -68,10 +68,16 @@ def quantise_v(volts: np.ndarray, sensors: SensorParams) -> np.ndarray:
 def _lowpass_noise(
     rng: np.random.Generator, n: int, rate_hz: float, cutoff_hz: float, std: float
 ) -> np.ndarray:
+    """Gaussian noise low-passed at ``cutoff_hz`` with standard deviation ``std``.
+
+    The filter runs over a warm-up of several time constants first, so the record starts
+    in steady state (no start-up transient).
+    """
     if n < 16 or std == 0.0:
         return np.zeros(n)
+    warm_up = int(4.0 * rate_hz / cutoff_hz)
     sos = signal.butter(2, cutoff_hz, fs=rate_hz, output="sos")
-    raw = signal.sosfiltfilt(sos, rng.standard_normal(n))
+    raw = signal.sosfilt(sos, rng.standard_normal(n + warm_up))[warm_up:]
     return raw / max(np.std(raw), 1e-12) * std
 
 
