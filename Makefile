@@ -24,6 +24,8 @@ $(STAMP): pyproject.toml
 
 demo: setup
 	$(BIN)/tirepipe generate --campaign demo --seed $(SEED) $(DEMO_LOGS)
+	$(BIN)/tirepipe ingest $(DEMO_LOGS) --out $(DEMO_OUT)
+	@echo "demo campaign: $(DEMO_LOGS)   ingested dataset: $(DEMO_OUT)/ingested"
 
 test: setup
 	$(BIN)/python -m pytest -q

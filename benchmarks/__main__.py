@@ -1,6 +1,10 @@
-"""``make bench``: run every benchmark and print its figures."""
+"""``make bench``: run every benchmark and print its figures (ratios against baselines run here)."""
 
-from benchmarks import bench_generator
+from benchmarks import bench_can, bench_dbc, bench_generator, bench_ingest_memory, bench_tdms
 
 if __name__ == "__main__":
     bench_generator.main()
+    bench_dbc.main()
+    bench_can.main()
+    bench_tdms.main()
+    bench_ingest_memory.main()

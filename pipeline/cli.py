@@ -97,12 +97,58 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ingest(args: argparse.Namespace) -> int:
+    from pipeline.ingest_stage import ingest_campaign
+
+    if not args.logdir.is_dir():
+        raise UsageError(f"log folder {args.logdir} does not exist")
+    started = time.perf_counter()
+    outcomes = ingest_campaign(args.logdir, args.out, args.config)
+    failed = config_errors = 0
+    for outcome in outcomes:
+        sources = outcome.ingest.sources
+        counts = {
+            s: sum(1 for x in sources if x.status == s) for s in ("ingested", "failed", "skipped", "side")
+        }
+        rows = sum(n for x in sources for _, n in x.rows)
+        print(
+            f"  {outcome.run_id:<26} {counts['ingested']} files ingested ({rows} rows), "
+            f"{counts['failed']} failed, {counts['skipped']} skipped, {counts['side']} DBC"
+        )
+        for source in sources:
+            if source.status == "failed":
+                failed += 1
+                print(f"tirepipe: error: {source.error}", file=sys.stderr)
+            elif source.status == "skipped":
+                print(f"    skipped {source.relative_name}: {source.error}")
+        for notice in outcome.ingest.notices:
+            print(f"    note: {notice.path.name} ({notice.reader}): {notice.message}")
+        for error in outcome.roles.errors:
+            config_errors += 1
+            print(f"tirepipe: configuration error in run {outcome.run_id}: {error.reason}", file=sys.stderr)
+        for offset in outcome.roles.offsets:
+            if offset.source_file != outcome.roles.reference:
+                state = "applied" if offset.applied else "not applied"
+                print(
+                    f"    clock {offset.source_file}: estimate {offset.estimate_ns / 1e6:+.3f} ms vs "
+                    f"{outcome.roles.reference} ({offset.method}, r={offset.correlation:.2f}, {state})"
+                )
+    print(
+        f"ingested {len(outcomes)} runs into {args.out / 'ingested'} in {time.perf_counter() - started:.1f} s"
+    )
+    if config_errors:
+        return 2
+    return 1 if failed else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tirepipe`` console script; returns the exit code."""
     try:
         args = _build_parser().parse_args(argv)
         if args.command == "generate":
             return _generate(args)
+        if args.command == "ingest":
+            return _ingest(args)
         raise NotImplementedStage(args.command)
     except PipelineError as exc:
         print(f"tirepipe: error: {exc}", file=sys.stderr)

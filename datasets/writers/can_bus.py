@@ -2,7 +2,7 @@
 
 Each DBC message is sent periodically at its own rate with a fixed phase within its period (so the
 frames of different messages do not share instants). A frame carries the
-:class:`~datasets.model.VehicleBus` sample nearest to its true send time; its log timestamp is
+:class:`~datasets.model.VehicleBus` signals at its true send time (interpolated); its log timestamp is
 the true time plus ``run.clock_offsets_s["can"]`` as absolute Unix seconds. All frames are on bus 1
 (python-can ``channel=0``: the BLF and ASC writers add 1, their readers subtract it again).
 """
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 
 import can
@@ -317,12 +318,25 @@ def _asc_start_s(frames: list[can.Message]) -> float:
     return (first_ns // 1_000_000) / 1000
 
 
-def _set_asc_date_line(path: Path) -> None:
-    """Replace the ``date`` line (time of writing) with the trigger-block start date."""
+def _asc_header_date(start_s: float) -> str:
+    """ASC header date of a start time (local time, as CANoe writes it), ms zero-padded to 3 digits.
+
+    python-can's writer leaves the ms unpadded (14 ms becomes ``.14``), which every reader,
+    python-can's included, takes as 140 ms.
+    """
+    moment = datetime.fromtimestamp(start_s)
+    return moment.strftime(f"%a %b %d %H:%M:%S.{moment.microsecond // 1000:03d} %Y")
+
+
+def _set_asc_header_dates(path: Path, start_s: float) -> None:
+    """Write the measurement start into the ``date`` and ``Begin Triggerblock`` lines."""
+    date = _asc_header_date(start_s)
     lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
-    trigger = next((ln for ln in lines if ln.startswith("Begin Triggerblock ")), None)
-    if trigger is not None and lines and lines[0].startswith("date "):
-        lines[0] = "date " + trigger.removeprefix("Begin Triggerblock ")
+    for index, line in enumerate(lines):
+        if line.startswith("date "):
+            lines[index] = f"date {date}\n"
+        elif line.startswith("Begin Triggerblock "):
+            lines[index] = f"Begin Triggerblock {date}\n"
     path.write_text("".join(lines), encoding="utf-8")
 
 
@@ -332,11 +346,12 @@ def write_asc(frames: list[can.Message], path: Path) -> Path:
     The ASC dates are local time, as python-can (and CANoe) write and read them.
     """
     with atomic_path(path) as tmp:
+        start_s = _asc_start_s(frames)
         with can.ASCWriter(tmp) as writer:
-            writer.log_event(f"Trigger: bus 1 vehicle CAN, database {DBC_FILE_NAME}", _asc_start_s(frames))
+            writer.log_event(f"Trigger: bus 1 vehicle CAN, database {DBC_FILE_NAME}", start_s)
             for frame in frames:
                 writer.on_message_received(frame)
-        _set_asc_date_line(tmp)
+        _set_asc_header_dates(tmp, start_s)
     return path
 
 

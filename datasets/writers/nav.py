@@ -2,7 +2,7 @@
 
 Topics (rates in Hz): ``/imu/data`` ``sensor_msgs/Imu`` (100), ``/vbox/velocity``
 ``geometry_msgs/TwistStamped`` (100), ``/vbox/fix`` ``sensor_msgs/NavSatFix`` (20). Each message
-carries the :class:`~datasets.model.VehicleBus` sample nearest to its true time; header stamps,
+carries the :class:`~datasets.model.VehicleBus` signals at its true time (interpolated); header stamps,
 MCAP log / publish times and bag record times are that time plus ``run.clock_offsets_s["nav"]``,
 Unix epoch ns.
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from datasets.model import VehicleBus
+from datasets.model import VEHICLE_SIGNALS, VehicleBus
 
 
 def frame_times_s(duration_s: float, rate_hz: float, phase_s: float) -> np.ndarray:
@@ -30,9 +30,18 @@ def nearest_samples(vehicle: VehicleBus, times_s: np.ndarray) -> np.ndarray:
 
 
 def sample_signals(vehicle: VehicleBus, times_s: np.ndarray) -> dict[str, np.ndarray]:
-    """Every vehicle signal at the sample nearest to each true time (s)."""
+    """Every vehicle signal at each true time (s): continuous signals interpolated linearly (a
+    device samples the physical quantity at its own instant), on/off signals at the nearest sample."""
     idx = nearest_samples(vehicle, times_s)
-    return {key: np.asarray(arr)[idx] for key, arr in vehicle.signals.items()}
+    grid = vehicle.time_s()
+    sampled = {}
+    for key, arr in vehicle.signals.items():
+        values = np.asarray(arr)
+        if VEHICLE_SIGNALS.get(key) == "1":
+            sampled[key] = values[idx]
+        else:
+            sampled[key] = np.interp(times_s, grid, values)
+    return sampled
 
 
 def epoch_ns(start_time_ns: int, times_s: np.ndarray, offset_s: float) -> np.ndarray:

@@ -294,11 +294,12 @@ def test_can_log_round_trip(run: SimulatedRun, tmp_path: Path, fmt: str) -> None
         expected_t = spec.phase_s + np.arange(expected_count) / spec.rate_hz
         np.testing.assert_allclose(true_t, expected_t, rtol=0, atol=time_tol_s, err_msg=spec.name)
 
+        bus_t = run.vehicle.time_s()
         for (ts, values), t in zip(entries, expected_t, strict=True):
-            index = round(t * BUS_RATE_HZ)
             for sig, (source, factor, scale) in DBC_RESOLUTION.items():
                 if sig in values:
-                    expected = run.vehicle.signals[source][index] * factor
+                    # a frame carries the signal at its own send instant (linear between bus samples)
+                    expected = np.interp(t, bus_t, run.vehicle.signals[source]) * factor
                     assert values[sig] == pytest.approx(expected, abs=scale / 2 + 1e-9), (spec.name, sig, ts)
 
     counters = [v["SteerCounter"] for _, v in decoded["SteeringWheel"]]
@@ -532,3 +533,19 @@ def test_writer_error_is_a_dataset_error_and_pickles(tmp_path: Path) -> None:
     copy = pickle.loads(pickle.dumps(error))
     assert (copy.path, copy.reason, str(copy)) == (error.path, error.reason, str(error))
     assert "can.blf" in str(error) and "bus off" in str(error)
+
+
+def test_asc_header_date_pads_milliseconds_to_three_digits(tmp_path):
+    """14 ms must read back as 14 ms (python-can's own writer would write '.14', read as 140 ms)."""
+    from datasets.writers.can_bus import write_asc
+
+    start = 1_497_450_600.014
+    frames = [
+        can.Message(timestamp=start + 0.0005 + k * 0.01, arbitration_id=0x4A0, data=bytes(8), channel=0)
+        for k in range(3)
+    ]
+    path = write_asc(frames, tmp_path / "can.asc")
+    header = path.read_text().splitlines()[0]
+    assert header.endswith(".014 2017") or ".014 " in header
+    read = list(can.ASCReader(path, relative_timestamp=False))
+    assert read[0].timestamp == pytest.approx(frames[0].timestamp, abs=2e-6)

@@ -1,0 +1,1 @@
+"""CAN bus logs: frame parsers and vectorised DBC decoding."""

@@ -1,0 +1,1 @@
+"""One module per raw format; each exposes ``READER`` (or ``READERS``), see :class:`ingest.model.Reader`."""

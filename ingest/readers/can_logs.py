@@ -1,0 +1,121 @@
+"""CAN bus logs: Vector BLF and ASC, PEAK TRC, candump ``-L`` logs and CAN-frame CSV files.
+
+Each reader yields the frames as ``can_raw`` chunks of at most ``ctx.chunk_rows`` rows (columns of
+``ingest.model.CAN_RAW_SCHEMA``, every frame as logged, in file order) and, when the run has DBC
+files (``ctx.dbc_paths``), after each of them the decoded message streams of its frames. ``bus``
+is the channel number as the file writes it: BLF / ASC / TRC / CSS CSV channels are 1-based
+(``CAN 1`` -> 1), candump's is the trailing number of the interface name (``can0`` -> 0), SavvyCAN's
+``Bus`` column is written 0-based and kept so. Damaged files: frames before the damage are kept and
+a :class:`~ingest.model.Notice` says what was lost; without any frame an
+:class:`~ingest.errors.IngestError` subclass is raised.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+import zlib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pyarrow as pa
+
+from ingest.can.asc import read_asc
+from ingest.can.blf import MAGIC, read_blf
+from ingest.can.frames import rechunk
+from ingest.can.text_logs import read_can_csv, read_candump, read_trc, sniff_csv
+from ingest.errors import CorruptRecord
+from ingest.model import CAN_RAW_STREAM, Chunk, Notice, ReadContext, Reader
+
+VERSION = "tirepipe-can 1.0"
+_SNIFF_BYTES = 4096
+
+Parser = Callable[[Path, Callable[[str], None], str], Iterator[pa.Table]]
+
+_ASC_LINE = re.compile(r"^\s*\d+\.\d+\s+(\d+\s+(\S+\s+(Rx|Tx)\b|ErrorFrame)|CANFD\s)", re.IGNORECASE)
+_ASC_HEADER = re.compile(
+    r"^(date\s+\S+|base\s+(hex|dec)\b|(no\s+)?internal\s+events\s+logged)", re.IGNORECASE
+)
+_TRC_V1_LINE = re.compile(r"^\s*\d+\)\s+\d+(\.\d+)?\s+")
+_CANDUMP_LINE = re.compile(r"^\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]+#")
+
+
+def _head_lines(path: Path, count: int = 40) -> list[str]:
+    """The first non-empty lines of the first few KB (empty when the file cannot be read)."""
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(_SNIFF_BYTES)
+    except OSError:
+        return []
+    if b"\0" in head:
+        return []
+    return [ln for ln in head.decode("latin-1").splitlines() if ln.strip()][:count]
+
+
+def can_read_blf(path: Path) -> bool:
+    """A BLF file starts with ``LOGG``."""
+    try:
+        with path.open("rb") as fh:
+            return fh.read(4) == MAGIC
+    except OSError:
+        return False
+
+
+def can_read_asc(path: Path) -> bool:
+    """ASC: a ``date`` / ``base`` / ``internal events`` header line or an ASC frame line up front."""
+    return any(_ASC_HEADER.match(ln.strip()) or _ASC_LINE.match(ln) for ln in _head_lines(path))
+
+
+def can_read_trc(path: Path) -> bool:
+    """TRC: a ``;$FILEVERSION`` line, or ``;`` comment lines followed by ``N)`` message lines."""
+    lines = _head_lines(path)
+    if any(ln.startswith(";$FILEVERSION") for ln in lines):
+        return True
+    return bool(lines) and lines[0].startswith(";") and any(_TRC_V1_LINE.match(ln) for ln in lines)
+
+
+def can_read_candump(path: Path) -> bool:
+    """candump ``-L``: the first line is ``(seconds) interface id#data``."""
+    lines = _head_lines(path, 1)
+    return bool(lines) and bool(_CANDUMP_LINE.match(lines[0].strip()))
+
+
+def can_read_can_csv(path: Path) -> bool:
+    """A CSV whose header is one of the CAN-frame dialects (not a DAQ CSV of numeric channels)."""
+    lines = _head_lines(path, 64)
+    return bool(lines) and sniff_csv("\n".join(lines)) is not None
+
+
+def _guarded(path: Path, name: str, tables: Iterator[pa.Table]) -> Iterator[pa.Table]:
+    """``tables``, with a parser's stray library error turned into :class:`CorruptRecord`."""
+    try:
+        yield from tables
+    except (ValueError, IndexError, OverflowError, struct.error, zlib.error, UnicodeDecodeError) as exc:
+        raise CorruptRecord(path, name, f"cannot parse the file ({type(exc).__name__}: {exc})") from exc
+
+
+def _reader(name: str, parse: Parser) -> Callable[[Path, ReadContext], Iterator[Chunk]]:
+    def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
+        """``can_raw`` chunks, each followed by its decoded DBC message chunks."""
+
+        def notify(message: str) -> None:
+            ctx.notices.append(Notice(path, name, message))
+
+        for table in rechunk(_guarded(path, name, parse(path, notify, name)), ctx.chunk_rows):
+            yield Chunk(CAN_RAW_STREAM, table)
+            if ctx.dbc_paths:
+                from ingest.can.dbc import DbcDecoder
+
+                decoder = ctx.cached("dbc", lambda: DbcDecoder.from_files(ctx.dbc_paths))
+                yield from decoder.decode(table)
+
+    return read
+
+
+BLF_READER = Reader("blf", (".blf",), can_read_blf, _reader("blf", read_blf), VERSION)
+ASC_READER = Reader("asc", (".asc",), can_read_asc, _reader("asc", read_asc), VERSION)
+TRC_READER = Reader("trc", (".trc",), can_read_trc, _reader("trc", read_trc), VERSION)
+CANDUMP_READER = Reader("candump", (".log",), can_read_candump, _reader("candump", read_candump), VERSION)
+CAN_CSV_READER = Reader("can_csv", (".csv",), can_read_can_csv, _reader("can_csv", read_can_csv), VERSION)
+
+READERS = (BLF_READER, ASC_READER, TRC_READER, CANDUMP_READER, CAN_CSV_READER)
