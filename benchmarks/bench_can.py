@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 
 from datasets.writers.can_bus import VEHICLE_DBC, vehicle_dbc
 from ingest.model import ReadContext
+from ingest.writer import SourceInfo, SourceWriter
 from ingest.readers.can_logs import ASC_READER, BLF_READER
 
 _START_S = 1_700_000_000.0
@@ -76,14 +77,16 @@ def write_log(frames: list[can.Message], path: Path) -> Path:
 
 
 def ours(path: Path, dbc: Path, out: Path) -> int:
-    """Reader -> can_raw + decoded chunks -> Parquet; returns the frames read."""
+    """Reader -> can_raw + decoded chunks -> the canonical dataset writer; returns the frames read."""
     reader = BLF_READER if path.suffix == ".blf" else ASC_READER
     ctx = ReadContext(dbc_paths=(dbc,), chunk_rows=1_000_000)
+    writer = SourceWriter(out, SourceInfo(path, path.name, "0" * 64, reader.name, reader.version), "bench")
     frames = 0
-    for k, chunk in enumerate(reader.read(path, ctx)):
+    for chunk in reader.read(path, ctx):
         if chunk.stream == "can_raw":
             frames += chunk.table.num_rows
-        pq.write_table(chunk.table, out / f"{chunk.stream}-{k}.parquet")
+        writer.write(chunk)
+    writer.commit()
     return frames
 
 

@@ -308,7 +308,7 @@ def _write_roles_stream(
     files = sorted({i.path for i in items})
     if len(files) == 1:
         by_role = {i.spec.role: i for i in items}
-        columns = [TIME_COLUMN] + sorted({by_role[r].ref.column for r in roles})
+        columns = [TIME_COLUMN, *sorted({by_role[r].ref.column for r in roles})]
         shift = offsets[items[0].source_file].offset_ns
         batches = (
             pa.RecordBatch.from_arrays(

@@ -89,7 +89,7 @@ def estimate_offset(
         return None
     grid = np.arange(start, stop, 1.0 / GRID_RATE_HZ)
     ref = _band(_on_grid(t_ref_s, x_ref, grid), band_hz)
-    max_lag = int(round(max_lag_s * GRID_RATE_HZ))
+    max_lag = round(max_lag_s * GRID_RATE_HZ)
     lags = np.arange(-max_lag, max_lag + 1)
     # device sample taken at true time t carries device stamp t + offset: x_dev(t + offset) = x_ref(t)
     dev_grid = np.arange(start - max_lag_s, stop + max_lag_s, 1.0 / GRID_RATE_HZ)

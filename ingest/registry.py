@@ -52,7 +52,12 @@ def reader_for(path: Path) -> Reader | None:
 
 
 def run_entries(run_dir: Path) -> list[Path]:
-    """The inputs of a run folder, sorted: files and ROS 2 bag folders (not ``truth/``)."""
+    """The inputs of a run folder, sorted: files and ROS 2 bag folders (not ``truth/``).
+
+    A run folder that is itself a ROS 2 bag (``metadata.yaml`` inside) is one input.
+    """
+    if (run_dir / BAG_METADATA).is_file():
+        return [run_dir]
     entries: list[Path] = []
     for path in sorted(run_dir.iterdir()):
         if path.name.startswith("."):

@@ -57,7 +57,7 @@ def ingest_run_files(
     ctx = ReadContext(dbc_paths=dbcs, options=dict(options or {}))
     result = RunIngest(run_id)
     for path in entries:
-        relative = str(path.relative_to(run_dir))
+        relative = path.name if path == run_dir else str(path.relative_to(run_dir))
         if path.suffix.lower() in SIDE_FILE_SUFFIXES:
             result.sources.append(SourceResult(relative, "side", sha256=file_sha256(path)))
             continue

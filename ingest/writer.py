@@ -23,7 +23,9 @@ from ingest.errors import IngestError
 from ingest.model import SOURCE_CHANNEL_KEY, TIME_COLUMN, TIME_REFERENCE_KEY, TIME_UNIX, UNIT_KEY, Chunk
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
-PARQUET_OPTIONS = {"compression": "zstd", "compression_level": 3, "use_dictionary": True}
+# zstd level 1: within 1.4x of level 3's size on CAN payloads at a third of the time; dictionary
+# encoding only for text columns (on payload bytes and measurements it costs time and saves nothing)
+PARQUET_OPTIONS = {"compression": "zstd", "compression_level": 1}
 ROW_GROUP_ROWS = 1_000_000
 
 
@@ -84,6 +86,11 @@ def stamp_schema(schema: pa.Schema, source: SourceInfo, run_id: str, stream: str
     return pa.schema(fields, metadata=meta)
 
 
+def _parquet_writer(path: Path, schema: pa.Schema) -> pq.ParquetWriter:
+    text = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
+    return pq.ParquetWriter(path, schema, use_dictionary=text or False, **PARQUET_OPTIONS)
+
+
 @dataclass
 class _OpenStream:
     tmp_path: Path
@@ -118,7 +125,7 @@ class SourceWriter:
             folder.mkdir(parents=True, exist_ok=True)
             final = folder / f"{stream_name(self.source.relative_name)}.parquet"
             tmp = folder / f".{final.name}.tmp"
-            current = _OpenStream(tmp, final, pq.ParquetWriter(tmp, schema, **PARQUET_OPTIONS), schema)
+            current = _OpenStream(tmp, final, _parquet_writer(tmp, schema), schema)
             self._open[name] = current
         if table.schema.names != current.schema.names or table.schema.types != current.schema.types:
             raise IngestError(
@@ -182,7 +189,7 @@ def write_batches(
     final = folder / f"{file_name}.parquet"
     tmp = folder / f".{final.name}.tmp"
     try:
-        with pq.ParquetWriter(tmp, schema, **PARQUET_OPTIONS) as writer:
+        with _parquet_writer(tmp, schema) as writer:
             for batch in batches:
                 writer.write_batch(batch, row_group_size=ROW_GROUP_ROWS)
     except BaseException:
@@ -198,6 +205,7 @@ def write_table(staging: Path, stream: str, file_name: str, table: pa.Table) -> 
     folder.mkdir(parents=True, exist_ok=True)
     final = folder / f"{file_name}.parquet"
     tmp = folder / f".{final.name}.tmp"
-    pq.write_table(table, tmp, row_group_size=ROW_GROUP_ROWS, **PARQUET_OPTIONS)
+    with _parquet_writer(tmp, table.schema) as writer:
+        writer.write_table(table, row_group_size=ROW_GROUP_ROWS)
     os.replace(tmp, final)
     return final

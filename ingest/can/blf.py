@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import calendar
 import struct
-import zlib
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -29,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+from isal import isal_zlib as zlib  # ISA-L inflate: same API as zlib, about 10x faster
 
 from ingest.can.frames import first_time_ns, frames_table, gather_ranges, shift_time
 from ingest.errors import CorruptRecord, TruncatedFile, UnsupportedFile

@@ -430,4 +430,6 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     yield from streams.finish()
 
 
-READER = Reader(name=NAME, suffixes=(".mcap",), can_read=can_read, read=read, version=mcap.__version__)
+READER = Reader(
+    name=NAME, suffixes=(".mcap",), can_read=can_read, read=read, version=f"mcap {mcap.__version__}"
+)

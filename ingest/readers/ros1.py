@@ -271,4 +271,6 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     yield from streams.finish()
 
 
-READER = Reader(name=NAME, suffixes=(".bag",), can_read=can_read, read=read, version=version("rosbags"))
+READER = Reader(
+    name=NAME, suffixes=(".bag",), can_read=can_read, read=read, version=f"rosbags {version('rosbags')}"
+)

@@ -299,4 +299,4 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     yield from bag.streams.finish()
 
 
-READER = Reader(name=NAME, suffixes=(), can_read=can_read, read=read, version=version("rosbags"))
+READER = Reader(name=NAME, suffixes=(), can_read=can_read, read=read, version=f"rosbags {version('rosbags')}")
