@@ -21,8 +21,8 @@ import pyarrow.parquet as pq
 
 from datasets.writers.can_bus import VEHICLE_DBC, vehicle_dbc
 from ingest.model import ReadContext
-from ingest.writer import SourceInfo, SourceWriter
 from ingest.readers.can_logs import ASC_READER, BLF_READER
+from ingest.writer import SourceInfo, SourceWriter
 
 _START_S = 1_700_000_000.0
 _POOL = 512  # distinct payloads per message
