@@ -54,7 +54,8 @@ def main(total_bytes: float = 2.0e9) -> None:
             "ok" if result.returncode == 0 else f"exit {result.returncode}: {result.stderr.strip()[:300]}"
         )
         print(
-            f"ingest of a {size / 1e9:.2f} GB TDMS ({CHANNELS} x {samples} samples, written in {written:.0f} s):"
+            f"ingest of a {size / 1e9:.2f} GB TDMS ({CHANNELS} x {samples} samples,"
+            f" written in {written:.0f} s):"
             f" {elapsed:.1f} s, {size / 1e6 / elapsed:.0f} MB/s, peak RSS {peak_mb:.0f} MB (goal < 1024 MB)"
             f" [{status}]"
         )
