@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -49,8 +51,18 @@ def ingest_one_run(run_dir: Path, out: Path, config: CampaignConfig) -> RunOutco
     return outcome
 
 
+def keep_config(config: CampaignConfig, out: Path) -> None:
+    """Copy the configuration used into ``OUT/campaign.toml`` for the later stages (atomically)."""
+    if config.source is None:
+        return
+    tmp = out / f".{CONFIG_FILE}.tmp"
+    shutil.copyfile(config.source, tmp)
+    os.replace(tmp, out / CONFIG_FILE)
+
+
 def ingest_campaign(logdir: Path, out: Path, config_path: Path | None = None) -> list[RunOutcome]:
     """Ingest every run of ``logdir`` into ``out``; a failing file never stops the others."""
     config = campaign_config(logdir, config_path)
     out.mkdir(parents=True, exist_ok=True)
+    keep_config(config, out)
     return [ingest_one_run(run_dir, out, config) for run_dir in run_folders(logdir)]
