@@ -141,6 +141,65 @@ def _ingest(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _features(args: argparse.Namespace) -> int:
+    from pipeline.features_stage import compute_features
+
+    started = time.perf_counter()
+    results = compute_features(args.out)
+    errors = 0
+    for result in results:
+        parts = [
+            f"{w}: {s['valid']}/{s['revolutions']} valid revolutions, {s['modes']} mode rows"
+            for w, s in sorted(result.wheels.items())
+        ]
+        print(f"  {result.run_id:<26} " + ("; ".join(parts) if parts else "no instrumented wheel"))
+        for error in result.errors:
+            errors += 1
+            print(f"tirepipe: error: {error}", file=sys.stderr)
+    print(
+        f"features of {len(results)} runs in {args.out / 'features'} in {time.perf_counter() - started:.1f} s"
+    )
+    return 1 if errors else 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from pipeline.validate import validate_campaign
+
+    table, separations = validate_campaign(args.out, args.logdir)
+    if table.empty:
+        raise UsageError(f"no features with ground truth found in {args.out} and {args.logdir}")
+    columns = {
+        "run": "run",
+        "wheel": "wheel",
+        "sample_rate_hz": "fs",
+        "true_revolutions": "true",
+        "found": "found",
+        "extra": "extra",
+        "boundary_err_max": "bound",
+        "edge_err_p95": "edge95",
+        "edge_within_one_sample": "edge<=1",
+        "length_median_abs_err_pct": "L err%",
+        "fx_sign_agreement": "Fx sign",
+        "fx_n": "n Fx",
+        "r2_defl_a2": "R2 a2",
+        "r2_lat_mean_cp": "R2 latcp",
+    }
+    shown = table[list(columns)].rename(columns=columns)
+    with pd.option_context(
+        "display.width", 200, "display.max_rows", 500, "display.float_format", "{:.3f}".format
+    ):
+        print(shown.to_string(index=False))
+    for item in separations:
+        ranges = ", ".join(
+            f"{p:.0f} kPa: {lo:.1f}-{hi:.1f} Hz" for p, (lo, hi) in sorted(item.by_pressure.items())
+        )
+        state = "separated" if item.separated else "OVERLAP"
+        print(f"first mode at {item.speed_m_s:.1f} m/s, {item.wheel}: {ranges} -> {state}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tirepipe`` console script; returns the exit code."""
     try:
@@ -149,6 +208,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _generate(args)
         if args.command == "ingest":
             return _ingest(args)
+        if args.command == "features":
+            return _features(args)
+        if args.command == "validate":
+            return _validate(args)
         raise NotImplementedStage(args.command)
     except PipelineError as exc:
         print(f"tirepipe: error: {exc}", file=sys.stderr)

@@ -54,6 +54,8 @@ class CampaignConfig:
     runs: MappingProxyType  # run id -> RunConfig
     dbc_files: tuple[Path, ...] = ()
     ingest_options: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    daq_full_scale_v: float | None = None  # [daq] full_scale_v: the ADC range, for clipping
+    features: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [features]
 
     def run(self, run_id: str) -> RunConfig:
         return self.runs.get(run_id, RunConfig(run_id))
@@ -159,6 +161,11 @@ def parse_config(document: dict[str, Any], source: Path | None = None) -> Campai
         if not path.is_file():
             raise ConfigError(f"can.dbc: {path} does not exist")
     options = _table(document.get("ingest", {}), "ingest")
+    daq = _table(document.get("daq", {}), "daq")
+    full_scale = daq.get("full_scale_v")
+    features = _table(document.get("features", {}), "features")
+    for key, value in features.items():
+        _number(value, f"features.{key}")
     return CampaignConfig(
         source=source,
         vehicle=MappingProxyType(_table(document.get("vehicle", {}), "vehicle")),
@@ -167,6 +174,8 @@ def parse_config(document: dict[str, Any], source: Path | None = None) -> Campai
         runs=MappingProxyType(runs),
         dbc_files=dbc_files,
         ingest_options=MappingProxyType({k: dict(_table(v, f"ingest.{k}")) for k, v in options.items()}),
+        daq_full_scale_v=None if full_scale is None else _number(full_scale, "daq.full_scale_v"),
+        features=MappingProxyType(features),
     )
 
 

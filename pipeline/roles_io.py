@@ -103,7 +103,11 @@ def load_wheel(run_folder: Path, wheel: str) -> WheelSignals:
     radial = roles[f"{wheel}.acc_radial"]
     encoder = roles.get(f"{wheel}.encoder") or roles.get(f"{wheel}.encoder_count")
     index = None
-    if encoder is not None and encoder.options.get("mode") == "pulses" and encoder.options.get("index_channel"):
+    if (
+        encoder is not None
+        and encoder.options.get("mode") == "pulses"
+        and encoder.options.get("index_channel")
+    ):
         index_role = f"{wheel}.encoder_index"
         loaded = load_roles(run_folder, [index_role])
         index = loaded[index_role].values if index_role in loaded else None
