@@ -385,6 +385,7 @@ def simulate_run(
                     "omega_rad_s": acc["omega"],
                     "radius_eff_m": acc["radius_eff"],
                 },
+                radius_m=radius,
             )
         )
     msw = np.interp(t_daq, sim.t, sim.steer_wheel_deg) / sensors.msw_deg_per_v

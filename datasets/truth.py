@@ -33,6 +33,7 @@ def revolution_table(
     contact_angle_rad: np.ndarray,
     start_time_ns: int,
     values_at_centre: dict[str, np.ndarray],
+    radius_m: float = 1.0,
 ) -> pa.Table:
     """Truth per complete revolution of one wheel.
 
@@ -41,7 +42,11 @@ def revolution_table(
         theta_rad: unwrapped sensor angle (0 at the bottom, increasing while rolling forward).
         reset_angle_rad: sensor angle at which the encoder resets (start of a revolution).
         contact_angle_rad: contact angle L / R on ``t_s``.
-        values_at_centre: column name -> array on ``t_s``, sampled at the patch-centre instant.
+        values_at_centre: column name -> array on ``t_s``, sampled at the patch-centre instant;
+            ``contact_length_m`` becomes the length of the patch the sensor traversed,
+            R * (half contact angle at entry + half contact angle at exit), and the patch-centre value
+            is kept as ``contact_length_centre_m``.
+        radius_m: the declared wheel radius that turns contact angles into lengths.
     """
     turns = (theta_rad - reset_angle_rad) / TWO_PI
     first, last = int(np.ceil(turns[0])), int(np.floor(turns[-1]))
@@ -80,6 +85,14 @@ def revolution_table(
         "t_trail_ns": ns(t_trail),
     }
     centre_values = {name: np.interp(t_centre, t_s, arr) for name, arr in values_at_centre.items()}
+    # the patch the sensor traversed: from the leading edge where it entered to the trailing edge
+    # where it left (the patch length changes while the sensor crosses it on a rough road)
+    half_at_lead = 0.5 * np.interp(t_lead, t_s, contact_angle_rad)
+    half_at_trail = 0.5 * np.interp(t_trail, t_s, contact_angle_rad)
+    centre_values["contact_angle_deg"] = np.degrees(half_at_lead + half_at_trail)
+    if "contact_length_m" in centre_values:
+        centre_values["contact_length_centre_m"] = centre_values["contact_length_m"]
+        centre_values["contact_length_m"] = radius_m * (half_at_lead + half_at_trail)
     return _to_table(columns, centre_values)
 
 

@@ -48,7 +48,7 @@ class FeatureParams:
     clip_fraction: float = 0.995  # |signal| above this share of the ADC full scale: "clipped"
     sawtooth_hysteresis: float = 0.25  # share of the encoder full scale
     lateral_cutoff_hz: float = 200.0  # seed 001 section 3.5.4
-    steady_window_s: float = 2.0
+    steady_window_s: float = 3.0
     steady_max_speed_change_m_s: float = 0.5
     steady_max_steer_rad: float = 0.05  # steering-wheel angle
     steady_min_speed_m_s: float = 3.0
@@ -60,7 +60,7 @@ class WheelArrays:
 
     ``radial``, ``circ``, ``lat`` in m/s^2; ``encoder`` as logged (V or counts) with its role
     options (``mode``, ``full_scale`` / ``ppr``); ``clip_m_s2`` the ADC full scale of each axis in
-    m/s^2 (None when unknown).
+    m/s^2 (None when unknown); ``mains_hz`` the DAQ's power hum, removed before the deflection fit.
     """
 
     time0_ns: int
@@ -72,6 +72,7 @@ class WheelArrays:
     encoder_options: dict
     encoder_index: np.ndarray | None
     clip_m_s2: dict[str, float | None]
+    mains_hz: float | None = None
 
 
 def cut_revolutions(wheel: WheelArrays, params: FeatureParams) -> Revolutions:
@@ -121,7 +122,9 @@ def revolution_table(wheel: WheelArrays, radius_m: float, params: FeatureParams 
     angle = contact.contact_angle_deg(edges, fs, omega)
     peak_diff = contact.radial_peak_diff(wheel.radial, edges, fs)
     stats = lateral.lateral_statistics(wheel.lat, revs, edges.lead, edges.trail, fs, params.lateral_cutoff_hz)
-    deflection = lateral.deflection_fit(wheel.lat, edges.lead, edges.trail, omega, radius_m, fs)
+    deflection = lateral.deflection_fit(
+        wheel.lat, edges.lead, edges.trail, omega, radius_m, fs, mains_hz=wheel.mains_hz
+    )
 
     clipped = np.zeros(len(revs), dtype=bool)
     for axis, signal in (("radial", wheel.radial), ("circ", wheel.circ), ("lat", wheel.lat)):

@@ -55,6 +55,7 @@ class CampaignConfig:
     dbc_files: tuple[Path, ...] = ()
     ingest_options: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     daq_full_scale_v: float | None = None  # [daq] full_scale_v: the ADC range, for clipping
+    daq_mains_hz: float | None = None  # [daq] mains_hz: the hum of the DAQ's power supply
     features: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [features]
 
     def run(self, run_id: str) -> RunConfig:
@@ -175,6 +176,7 @@ def parse_config(document: dict[str, Any], source: Path | None = None) -> Campai
         dbc_files=dbc_files,
         ingest_options=MappingProxyType({k: dict(_table(v, f"ingest.{k}")) for k, v in options.items()}),
         daq_full_scale_v=None if full_scale is None else _number(full_scale, "daq.full_scale_v"),
+        daq_mains_hz=None if daq.get("mains_hz") is None else _number(daq["mains_hz"], "daq.mains_hz"),
         features=MappingProxyType(features),
     )
 

@@ -59,7 +59,9 @@ def _clip_levels(config: CampaignConfig, wheel: str) -> dict[str, float | None]:
     return levels
 
 
-def _wheel_arrays(signals: WheelSignals, clip: dict[str, float | None]) -> WheelArrays:
+def _wheel_arrays(
+    signals: WheelSignals, clip: dict[str, float | None], mains_hz: float | None
+) -> WheelArrays:
     return WheelArrays(
         time0_ns=int(signals.time_ns[0]),
         sample_rate_hz=signals.sample_rate_hz,
@@ -70,6 +72,7 @@ def _wheel_arrays(signals: WheelSignals, clip: dict[str, float | None]) -> Wheel
         encoder_options=signals.encoder_options,
         encoder_index=signals.encoder_index,
         clip_m_s2=clip,
+        mains_hz=mains_hz,
     )
 
 
@@ -110,7 +113,9 @@ def _noise_record(out: Path, config: CampaignConfig) -> str | None:
     return None
 
 
-def _modes_table(signals: WheelSignals, run_folder: Path, speed_wheel: np.ndarray, params: FeatureParams):
+def _modes_table(
+    signals: WheelSignals, run_folder: Path, speed_wheel: np.ndarray, params: FeatureParams, radius_m: float
+) -> pa.Table:
     speed, steer = _vehicle_on_daq(run_folder, signals.time_ns, speed_wheel)
     t_s = (signals.time_ns - signals.time_ns[0]) / 1e9
     windows = modes.steady_windows(
@@ -122,7 +127,7 @@ def _modes_table(signals: WheelSignals, run_folder: Path, speed_wheel: np.ndarra
         max_steer_rad=params.steady_max_steer_rad,
         min_speed_m_s=params.steady_min_speed_m_s,
     )
-    table = modes.mode_table(signals.circ, signals.sample_rate_hz, windows, speed)
+    table = modes.mode_table(signals.circ, signals.sample_rate_hz, windows, speed, radius_m=radius_m)
     step = 1e9 / signals.sample_rate_hz
     start = np.asarray(table["start"], dtype=np.float64)
     end = np.asarray(table["end"], dtype=np.float64)
@@ -232,7 +237,9 @@ def features_for_run(out: Path, run_id: str, config: CampaignConfig, noise_run: 
         if wheel not in config.wheels:
             raise ConfigError(f"wheels.{wheel}.radius_m: needed for the features of run {run_id}")
         radius = config.wheels[wheel].radius_m
-        revs = revolution_table(_wheel_arrays(signals, _clip_levels(config, wheel)), radius, params)
+        revs = revolution_table(
+            _wheel_arrays(signals, _clip_levels(config, wheel), config.daq_mains_hz), radius, params
+        )
         found = revs.pop("edges_found")
         nulls = {k: found for k in ("t_lead_ns", "t_trail_ns")}
         clock = {b"time_reference": b"relative" if signals.relative_time else b"unix"}
@@ -247,7 +254,7 @@ def features_for_run(out: Path, run_id: str, config: CampaignConfig, noise_run: 
             else np.zeros(len(signals.time_ns))
         )
         tables["modes"][wheel] = _modes_table(
-            signals, run_folder, speed_wheel, params
+            signals, run_folder, speed_wheel, params, radius
         ).replace_schema_metadata(clock)
         noise = None
         if noise_run is not None and noise_run != run_id:
