@@ -20,12 +20,22 @@ from features import modes, sampling, snr
 from features.tables import UNITS, FeatureParams, WheelArrays, revolution_table
 from pipeline.config import CampaignConfig, ConfigError, load_config
 from pipeline.errors import UsageError
-from pipeline.roles_io import RolesMissing, WheelSignals, load_roles, load_wheel, role_streams
+from pipeline.roles_io import (
+    RolesMissing,
+    WheelSignals,
+    iter_wheel_chunks,
+    load_roles,
+    load_wheel,
+    load_wheel_schema,
+    role_streams,
+)
 
 WHEELS = ("FL", "FR", "RL", "RR")
 TABLES = ("revolutions", "modes", "quality")
 PARQUET = {"compression": "zstd", "compression_level": 1}
 AXES = {"radial": "acc_radial", "circ": "acc_circ", "lat": "acc_lat"}
+CHUNK_S = 60.0  # signals are processed in slices of this length (memory stays bounded)
+MARGIN_S = 2.0  # overlap on each side of a slice, for filters and revolutions crossing its ends
 
 
 @dataclass
@@ -153,14 +163,20 @@ def _modes_table(
 
 
 def _quality_table(
-    signals: WheelSignals, revs: dict, noise: WheelSignals | None, radius_m: float
+    time0_ns: int,
+    sample_rate_hz: float,
+    revs: dict,
+    powers: dict[str, float] | None,
+    noise_powers: dict[str, float] | None,
+    radius_m: float,
 ) -> pa.Table:
+    """One row per run and wheel: data quality, SNR per axis and the sampling-rate advice."""
     valid = revs["valid"]
     speed = float(np.nanmedian(revs["speed_m_s"][valid])) if np.any(valid) else 0.0
     angle = float(np.nanmedian(revs["contact_angle_deg"][valid])) if np.any(valid) else float("nan")
-    fs = signals.sample_rate_hz
+    fs = sample_rate_hz
     row: dict[str, object] = {
-        "time_ns": int(signals.time_ns[0]),
+        "time_ns": int(time0_ns),
         "n_revolutions": len(valid),
         "valid_ratio": float(np.mean(valid)) if len(valid) else 0.0,
         "sample_rate_hz": fs,
@@ -182,11 +198,8 @@ def _quality_table(
         row[f"rejected_{reason}"] = int(sum(reason in r.split(";") for r in revs["reject_reason"]))
     for axis in ("radial", "circ", "lat"):
         value = float("nan")
-        if noise is not None:
-            value = 10.0 * np.log10(
-                snr.band_power(getattr(signals, axis), fs)
-                / snr.band_power(getattr(noise, axis), noise.sample_rate_hz)
-            )
+        if powers is not None and noise_powers is not None and noise_powers[axis] > 0:
+            value = 10.0 * np.log10(powers[axis] / noise_powers[axis])
         row[f"snr_{axis}_db"] = value
     units = {
         "time_ns": "ns",
@@ -199,6 +212,77 @@ def _quality_table(
         "snr_lat_db": "dB",
     }
     return _arrow({k: np.array([v]) for k, v in row.items()}, units, {})
+
+
+def _band_powers(signals: WheelSignals, lo: int, hi: int) -> dict[str, float] | None:
+    """2-200 Hz band power of each axis over samples [lo, hi), or None when too short."""
+    if hi - lo < signals.sample_rate_hz:  # less than a second: no spectrum at 1 Hz resolution
+        return None
+    return {
+        axis: snr.band_power(getattr(signals, axis)[lo:hi], signals.sample_rate_hz)
+        for axis in ("radial", "circ", "lat")
+    }
+
+
+def _concat(parts: list[dict]) -> dict:
+    if not parts:
+        return {}
+    return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+
+
+def _wheel_features(
+    run_folder: Path,
+    wheel: str,
+    config: CampaignConfig,
+    params: FeatureParams,
+    radius: float,
+    noise_powers: dict[str, float] | None,
+) -> tuple[pa.Table, pa.Table, pa.Table]:
+    """Revolutions, modes and quality tables of one wheel, computed chunk by chunk."""
+    template = load_wheel_schema(run_folder, wheel)
+    fs = template.sample_rate_hz
+    chunk, margin = int(CHUNK_S * fs), int(MARGIN_S * fs)
+    rev_parts, mode_parts = [], []
+    power_sum: dict[str, float] = {}
+    power_n = 0
+    time0 = None
+    for signals, core_lo, core_hi in iter_wheel_chunks(run_folder, wheel, chunk, margin):
+        time0 = int(signals.time_ns[core_lo]) if time0 is None else time0
+        t_lo = signals.time_ns[core_lo]
+        t_hi = signals.time_ns[core_hi] if core_hi < len(signals.time_ns) else np.iinfo(np.int64).max
+        revs = revolution_table(
+            _wheel_arrays(signals, _clip_levels(config, wheel), config.daq_mains_hz), radius, params
+        )
+        keep = (revs["t_start_ns"] >= t_lo) & (revs["t_start_ns"] < t_hi)
+        rev_parts.append({k: v[keep] for k, v in revs.items()})
+        centres = ((revs["t_start_ns"] + revs["t_end_ns"]) / 2).astype(np.float64)
+        speed_wheel = (
+            np.interp(signals.time_ns.astype(np.float64), centres, revs["speed_m_s"])
+            if len(centres)
+            else np.zeros(len(signals.time_ns))
+        )
+        modes_table = _modes_table(signals, run_folder, speed_wheel, params, radius)
+        starts = modes_table.column("t_start_ns").to_numpy()
+        mode_parts.append(modes_table.filter(pa.array((starts >= t_lo) & (starts < t_hi))))
+        powers = _band_powers(signals, core_lo, core_hi)
+        if powers is not None:
+            n = core_hi - core_lo
+            for axis, value in powers.items():
+                power_sum[axis] = power_sum.get(axis, 0.0) + value * n
+            power_n += n
+    revs = _concat(rev_parts)
+    revs["rev"] = np.arange(len(revs["rev"]), dtype=np.int64)
+    found = revs.pop("edges_found")
+    clock = {b"time_reference": b"relative" if template.relative_time else b"unix"}
+    rev_table = _arrow(revs, UNITS, {k: found for k in ("t_lead_ns", "t_trail_ns")}).replace_schema_metadata(
+        clock
+    )
+    modes_table = pa.concat_tables(mode_parts).replace_schema_metadata(clock)
+    powers = {axis: total / power_n for axis, total in power_sum.items()} if power_n else None
+    quality = _quality_table(time0 or 0, fs, revs, powers, noise_powers, radius).replace_schema_metadata(
+        clock
+    )
+    return rev_table, modes_table, quality
 
 
 def _publish(out: Path, run_id: str, tables: dict[str, dict[str, pa.Table]]) -> None:
@@ -229,44 +313,31 @@ def features_for_run(out: Path, run_id: str, config: CampaignConfig, noise_run: 
     result = RunFeatures(run_id)
     tables: dict[str, dict[str, pa.Table]] = {name: {} for name in TABLES}
     for wheel in _instrumented(run_folder):
-        try:
-            signals = load_wheel(run_folder, wheel)
-        except RolesMissing as exc:
-            result.errors.append(str(exc))
-            continue
         if wheel not in config.wheels:
             raise ConfigError(f"wheels.{wheel}.radius_m: needed for the features of run {run_id}")
-        radius = config.wheels[wheel].radius_m
-        revs = revolution_table(
-            _wheel_arrays(signals, _clip_levels(config, wheel), config.daq_mains_hz), radius, params
-        )
-        found = revs.pop("edges_found")
-        nulls = {k: found for k in ("t_lead_ns", "t_trail_ns")}
-        clock = {b"time_reference": b"relative" if signals.relative_time else b"unix"}
-        tables["revolutions"][wheel] = _arrow(revs, UNITS, nulls).replace_schema_metadata(clock)
-        speed_wheel = (
-            np.interp(
-                signals.time_ns.astype(np.float64),
-                ((revs["t_start_ns"] + revs["t_end_ns"]) / 2).astype(np.float64),
-                revs["speed_m_s"],
-            )
-            if len(revs["rev"])
-            else np.zeros(len(signals.time_ns))
-        )
-        tables["modes"][wheel] = _modes_table(
-            signals, run_folder, speed_wheel, params, radius
-        ).replace_schema_metadata(clock)
-        noise = None
+        noise_powers = None
         if noise_run is not None and noise_run != run_id:
             try:
                 noise = load_wheel(out / "ingested" / f"run={noise_run}", wheel)
+                noise_powers = _band_powers(noise, 0, len(noise.time_ns))
             except RolesMissing:
-                noise = None
-        tables["quality"][wheel] = _quality_table(signals, revs, noise, radius).replace_schema_metadata(clock)
+                noise_powers = None
+        try:
+            revs, mode_rows, quality = _wheel_features(
+                run_folder, wheel, config, params, config.wheels[wheel].radius_m, noise_powers
+            )
+        except RolesMissing as exc:
+            result.errors.append(str(exc))
+            continue
+        tables["revolutions"][wheel], tables["modes"][wheel], tables["quality"][wheel] = (
+            revs,
+            mode_rows,
+            quality,
+        )
         result.wheels[wheel] = {
-            "revolutions": len(revs["rev"]),
-            "valid": int(np.sum(revs["valid"])),
-            "modes": tables["modes"][wheel].num_rows,
+            "revolutions": revs.num_rows,
+            "valid": int(np.sum(revs.column("valid").to_numpy(zero_copy_only=False))),
+            "modes": mode_rows.num_rows,
         }
     _publish(out, run_id, tables)
     return result

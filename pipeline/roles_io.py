@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -127,3 +128,105 @@ def load_wheel(run_folder: Path, wheel: str) -> WheelSignals:
         encoder_index=index,
         relative_time=radial.relative_time,
     )
+
+
+def load_wheel_schema(run_folder: Path, wheel: str) -> WheelSignals:
+    """The wheel's sample rate and encoder options, with empty arrays (no data is read)."""
+    where = role_streams(run_folder)
+    if f"{wheel}.acc_radial" not in where:
+        raise RolesMissing(f"{run_folder.name}: role {wheel}.acc_radial is not ingested")
+    encoder = next((n for n in (f"{wheel}.encoder", f"{wheel}.encoder_count") if n in where), None)
+    parquet = pq.ParquetFile(sorted(where[f"{wheel}.acc_radial"].glob("*.parquet"))[0])
+    schema = parquet.schema_arrow
+    options = {}
+    if encoder is not None and encoder in schema.names:
+        options = json.loads((schema.field(encoder).metadata or {}).get(b"options", b"{}").decode() or "{}")
+    head = next(parquet.iter_batches(batch_size=1000, columns=["time_ns"])).column(0).to_numpy()
+    rate = 1e9 / float(np.median(np.diff(head))) if len(head) > 1 else 0.0
+    has_index = options.get("mode") == "pulses" and f"{wheel}.encoder_index" in where
+    empty = np.zeros(0)
+    return WheelSignals(
+        wheel,
+        empty.astype(np.int64),
+        rate,
+        empty,
+        empty,
+        empty,
+        None if encoder is None else empty,
+        options,
+        empty if has_index else None,
+        (schema.metadata or {}).get(b"time_reference") == b"relative",
+    )
+
+
+def iter_wheel_chunks(
+    run_folder: Path, wheel: str, chunk_samples: int, margin_samples: int
+) -> Iterator[tuple[WheelSignals, int, int]]:
+    """The wheel's signals in overlapping slices: (slice, core start, core end) sample indices.
+
+    Consecutive cores tile the record; each slice adds ``margin_samples`` on both sides so that
+    filters and revolutions crossing a core boundary see whole data. Memory stays proportional to
+    ``chunk_samples`` however long the run. A wheel whose roles are not in one file is one slice.
+    """
+    names = [f"{wheel}.{axis}" for axis in TIRE_AXES] + [
+        f"{wheel}.encoder",
+        f"{wheel}.encoder_count",
+        f"{wheel}.encoder_index",
+    ]
+    where = role_streams(run_folder)
+    folders = {where[n] for n in names if n in where}
+    files = sorted(next(iter(folders)).glob("*.parquet")) if len(folders) == 1 else []
+    if len(files) != 1:
+        whole = load_wheel(run_folder, wheel)
+        yield whole, 0, len(whole.time_ns)
+        return
+    template = load_wheel_schema(run_folder, wheel)
+    columns = ["time_ns", *[n for n in names if n in where]]
+    parquet = pq.ParquetFile(files[0])
+    relative = (parquet.schema_arrow.metadata or {}).get(b"time_reference") == b"relative"
+    buffer: dict[str, np.ndarray] = {c: np.zeros(0) for c in columns}
+    core_start = 0  # index in the buffer where the next core begins
+    for batch in parquet.iter_batches(batch_size=max(chunk_samples, 1), columns=columns):
+        for c in columns:
+            values = batch.column(c).to_numpy(zero_copy_only=False)
+            buffer[c] = np.concatenate([buffer[c], values]) if len(buffer[c]) else values
+        while len(buffer["time_ns"]) - core_start >= chunk_samples + margin_samples:
+            core_end = core_start + chunk_samples
+            yield _slice(template, buffer, columns, relative, core_start, core_end, margin_samples)
+            drop = max(0, core_end - margin_samples)
+            buffer = {c: v[drop:] for c, v in buffer.items()}
+            core_start = core_end - drop
+    if len(buffer["time_ns"]) > core_start:
+        yield _slice(template, buffer, columns, relative, core_start, len(buffer["time_ns"]), margin_samples)
+
+
+def _slice(
+    template: WheelSignals,
+    buffer: dict[str, np.ndarray],
+    columns: list[str],
+    relative: bool,
+    core_start: int,
+    core_end: int,
+    margin: int,
+) -> tuple[WheelSignals, int, int]:
+    lo = max(0, core_start - margin)
+    hi = min(len(buffer["time_ns"]), core_end + margin)
+    wheel = template.wheel
+
+    def part(role: str) -> np.ndarray | None:
+        return buffer[role][lo:hi].astype(np.float64) if role in columns else None
+
+    encoder = part(f"{wheel}.encoder") if f"{wheel}.encoder" in columns else part(f"{wheel}.encoder_count")
+    signals = WheelSignals(
+        wheel=wheel,
+        time_ns=buffer["time_ns"][lo:hi],
+        sample_rate_hz=template.sample_rate_hz,
+        radial=part(f"{wheel}.acc_radial"),
+        circ=part(f"{wheel}.acc_circ"),
+        lat=part(f"{wheel}.acc_lat"),
+        encoder=encoder,
+        encoder_options=template.encoder_options,
+        encoder_index=part(f"{wheel}.encoder_index") if template.encoder_index is not None else None,
+        relative_time=relative,
+    )
+    return signals, core_start - lo, core_end - lo
