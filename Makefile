@@ -25,7 +25,9 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(BIN)/tirepipe generate --campaign demo --seed $(SEED) $(DEMO_LOGS)
 	$(BIN)/tirepipe ingest $(DEMO_LOGS) --out $(DEMO_OUT)
-	@echo "demo campaign: $(DEMO_LOGS)   ingested dataset: $(DEMO_OUT)/ingested"
+	$(BIN)/tirepipe features $(DEMO_OUT)
+	$(BIN)/tirepipe validate $(DEMO_OUT) $(DEMO_LOGS)
+	@echo "demo campaign: $(DEMO_LOGS)   ingested: $(DEMO_OUT)/ingested   features: $(DEMO_OUT)/features"
 
 test: setup
 	$(BIN)/python -m pytest -q

@@ -99,7 +99,8 @@ def main(duration_s: float = DURATION_S) -> None:
     samples = sum(len(a.radial) for a in wheels.values())
     print(
         f"features, {duration_s / 60:.0f} min x {len(wheels)} wheels at {RATE_HZ:.0f} Hz"
-        f" ({samples / 1e6:.0f} M samples, {sum(counts.values())} revolutions; generated in {generated:.0f} s):"
+        f" ({samples / 1e6:.0f} M samples, {sum(counts.values())} revolutions;"
+        f" generated in {generated:.0f} s):"
         f" ours {ours:.2f} s = {duration_s / ours:.0f}x real time for {len(wheels)} wheels on one core,"
         f" peak traced memory {peak_mb:.0f} MB; per-revolution loop {loop:.2f} s"
         f" ({sum(reference.values())} revolutions) -> {loop / ours:.1f}x"

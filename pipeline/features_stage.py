@@ -115,7 +115,7 @@ def _vehicle_on_daq(
     return on_daq("vehicle.speed", omega_speed), on_daq("vehicle.steer_angle", np.zeros(len(t)))
 
 
-def _noise_record(out: Path, config: CampaignConfig) -> str | None:
+def noise_record(out: Path, config: CampaignConfig) -> str | None:
     """The run to compute SNRs against: a ``standstill`` run of the campaign."""
     for run in config.runs.values():
         if run.maneuver == "standstill" and (out / "ingested" / f"run={run.run_id}").is_dir():
@@ -349,6 +349,6 @@ def compute_features(out: Path) -> list[RunFeatures]:
     if not ingested.is_dir():
         raise UsageError(f"{ingested} does not exist: run 'tirepipe ingest' first")
     config = load_config(out / "campaign.toml", required=False)
-    noise_run = _noise_record(out, config)
+    noise_run = noise_record(out, config)
     runs = sorted(p.name.split("=", 1)[1] for p in ingested.glob("run=*") if p.is_dir())
     return [features_for_run(out, run_id, config, noise_run) for run_id in runs]

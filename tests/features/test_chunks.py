@@ -17,7 +17,7 @@ def _revolutions(campaign, run: str, wheel: str):
 def test_sliced_run_equals_whole_run(demo_campaign, monkeypatch):
     config = load_config(demo_campaign.out / "campaign.toml")
     run = "lane_change_45mph"
-    noise = features_stage._noise_record(demo_campaign.out, config)
+    noise = features_stage.noise_record(demo_campaign.out, config)
     features_stage.features_for_run(demo_campaign.out, run, config, noise)
     whole = {w: _revolutions(demo_campaign, run, w) for w in ("FR", "RL")}
     monkeypatch.setattr(features_stage, "CHUNK_S", 2.5)
