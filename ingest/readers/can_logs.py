@@ -26,6 +26,7 @@ from ingest.can.frames import rechunk
 from ingest.can.text_logs import read_can_csv, read_candump, read_trc, sniff_csv
 from ingest.errors import CorruptRecord
 from ingest.model import CAN_RAW_STREAM, Chunk, Notice, ReadContext, Reader
+from ingest.readers.sniff import starts_with
 
 VERSION = "tirepipe-can 1.0"
 _SNIFF_BYTES = 4096
@@ -54,11 +55,7 @@ def _head_lines(path: Path, count: int = 40) -> list[str]:
 
 def can_read_blf(path: Path) -> bool:
     """A BLF file starts with ``LOGG``."""
-    try:
-        with path.open("rb") as fh:
-            return fh.read(4) == MAGIC
-    except OSError:
-        return False
+    return starts_with(path, MAGIC)
 
 
 def can_read_asc(path: Path) -> bool:

@@ -33,6 +33,7 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from ingest.errors import CorruptRecord, IngestError, TruncatedFile, UnsupportedFile
 from ingest.model import Chunk, ReadContext, Reader
 from ingest.readers.flatten import PUBLISH_TIME_COLUMN, Decoding, Streams, protobuf_root, ros_decodings
+from ingest.readers.sniff import starts_with
 
 NAME = "mcap"
 MAGIC = b"\x89MCAP0\r\n"
@@ -409,11 +410,7 @@ class McapScan:
 
 def can_read(path: Path) -> bool:
     """True when the file starts with the MCAP magic."""
-    try:
-        with open(path, "rb") as stream:
-            return stream.read(len(MAGIC)) == MAGIC
-    except OSError:
-        return False
+    return starts_with(path, MAGIC)
 
 
 def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:

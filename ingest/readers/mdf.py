@@ -65,6 +65,7 @@ from ingest.model import (
     ReadContext,
     Reader,
 )
+from ingest.readers.sniff import starts_with
 
 NAME = "mdf"
 MDF_MAGICS = (b"MDF     ", b"UnFinMF ")  # finalised / unfinalised (e.g. CANedge while logging)
@@ -115,11 +116,7 @@ def _captured_warnings() -> Iterator[list[str]]:
 
 def can_read(path: Path) -> bool:
     """True when the file starts with an MDF identification block (``MDF     `` or ``UnFinMF ``)."""
-    try:
-        with Path(path).open("rb") as handle:
-            return handle.read(8) in MDF_MAGICS
-    except OSError:
-        return False
+    return starts_with(path, *MDF_MAGICS)
 
 
 def _field(name: str, type_: pa.DataType, unit: str, source: str) -> pa.Field:

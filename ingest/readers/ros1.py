@@ -22,6 +22,7 @@ import lz4.frame
 from ingest.errors import CorruptRecord, IngestError, TruncatedFile, UnsupportedFile
 from ingest.model import Chunk, ReadContext, Reader
 from ingest.readers.flatten import Decoding, Streams, ros_decodings
+from ingest.readers.sniff import starts_with
 
 NAME = "ros1"
 MAGIC = b"#ROSBAG V2.0\n"
@@ -250,11 +251,7 @@ class _BagScan:
 
 def can_read(path: Path) -> bool:
     """True when the file starts with the ROS bag 2.0 magic."""
-    try:
-        with open(path, "rb") as stream:
-            return stream.read(len(MAGIC)) == MAGIC
-    except OSError:
-        return False
+    return starts_with(path, MAGIC)
 
 
 def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
