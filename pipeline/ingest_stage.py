@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from dataclasses import dataclass, field
@@ -13,6 +14,7 @@ from ingest.writer import publish_run, staging_folder
 from pipeline.config import CampaignConfig, load_config
 
 CONFIG_FILE = "campaign.toml"
+SOURCES_FILE = "sources.json"
 
 
 @dataclass
@@ -60,9 +62,17 @@ def keep_config(config: CampaignConfig, out: Path) -> None:
     os.replace(tmp, out / CONFIG_FILE)
 
 
+def keep_sources(logdir: Path, out: Path) -> None:
+    """Record where the logs are (``OUT/sources.json``): reports look there for reference forces."""
+    tmp = out / f".{SOURCES_FILE}.tmp"
+    tmp.write_text(json.dumps({"logdir": str(logdir.resolve())}, indent=2) + "\n")
+    os.replace(tmp, out / SOURCES_FILE)
+
+
 def ingest_campaign(logdir: Path, out: Path, config_path: Path | None = None) -> list[RunOutcome]:
     """Ingest every run of ``logdir`` into ``out``; a failing file never stops the others."""
     config = campaign_config(logdir, config_path)
     out.mkdir(parents=True, exist_ok=True)
     keep_config(config, out)
+    keep_sources(logdir, out)
     return [ingest_one_run(run_dir, out, config) for run_dir in run_folders(logdir)]
