@@ -9,7 +9,9 @@ LOGS ?= $(DEMO_LOGS)
 OUT ?= $(DEMO_OUT)
 SEED ?= 1
 
+# rerun sends no usage data: the SDK honours RERUN_TELEMETRY_ENABLED, the 0.41 CLI only CI
 export RERUN_TELEMETRY_ENABLED := false
+export TELEMETRY_ENABLED := false
 export MPLBACKEND := Agg
 
 .PHONY: setup demo test bench lint run ingest features report clean

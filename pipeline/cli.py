@@ -200,6 +200,44 @@ def _validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from pipeline.report_stage import build_all
+
+    started = time.perf_counter()
+    outcome = build_all(args.out)
+    for note in outcome.notes:
+        print(f"  {note}")
+    for path in outcome.recordings:
+        seconds = outcome.recording_seconds.get(path.stem, 0.0)
+        print(f"  recording {path} ({path.stat().st_size / 1e6:.1f} MB, {seconds:.1f} s)")
+    print(f"report: {outcome.index}")
+    print(f"regressions: {outcome.regressions}")
+    print(
+        f"recordings: {args.out / 'recordings'} ({len(outcome.recordings)} runs; open one with"
+        f" 'tirepipe view RUN --out {args.out}') in {time.perf_counter() - started:.1f} s"
+    )
+    return 0
+
+
+def _view(args: argparse.Namespace) -> int:
+    import os
+    import shutil
+    import subprocess
+
+    out = args.out or Path("demo/out")
+    path = out / "recordings" / f"{args.run}.rrd"
+    if not path.is_file():
+        raise UsageError(f"no recording {path}: run 'tirepipe report {out}' first")
+    from reports.recording import rerun_env, view_command
+
+    command = view_command(path)
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or not shutil.which(command[0]):
+        print(f"no display here: copy {path} to a machine with a screen and run: rerun {path.name}")
+        print(f"(on this machine, with a display: {' '.join(command)})")
+        return 0
+    return subprocess.call(command, env=rerun_env())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tirepipe`` console script; returns the exit code."""
     try:
@@ -212,6 +250,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _features(args)
         if args.command == "validate":
             return _validate(args)
+        if args.command == "report":
+            return _report(args)
+        if args.command == "view":
+            return _view(args)
         raise NotImplementedStage(args.command)
     except PipelineError as exc:
         print(f"tirepipe: error: {exc}", file=sys.stderr)

@@ -21,5 +21,5 @@ class NotImplementedStage(UsageError):
     def __init__(self, command: str) -> None:
         super().__init__(
             f"'tirepipe {command}' is not implemented yet in this version; "
-            "only 'tirepipe generate', 'ingest' and 'features' are available"
+            "only 'tirepipe generate', 'ingest', 'features', 'validate', 'report' and 'view' are available"
         )

@@ -8,7 +8,6 @@ the logged vehicle signals (IMU accelerations, speed, steering) at each revoluti
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +15,10 @@ import pandas as pd
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from pipeline.config import CampaignConfig, load_config
+from pipeline.config import load_config
 from pipeline.ingest_stage import SOURCES_FILE
 from pipeline.roles_io import load_roles
+from reports.inputs import ReportInputs
 
 VEHICLE_ROLES = {
     "vehicle.ax": "ax_m_s2",
@@ -34,21 +34,6 @@ TRUTH_COLUMNS = {
     "contact_length_m": "true_contact_length_m",
     "slip_angle_deg": "slip_angle_deg",
 }
-
-
-@dataclass
-class ReportInputs:
-    """``revolutions``: one row per feature revolution (``run``, ``wheel``, the features, and the
-    targets ``fz_n``, ``fx_n``, ``fy_n`` (NaN without reference forces), ``ax_m_s2``, ``ay_m_s2``,
-    ``vehicle_speed_m_s``, ``steer_rad``, ``yaw_rate_rad_s``, ``pressure_kpa``, ``maneuver``);
-    ``modes`` and ``quality`` the feature tables with ``run`` / ``wheel``; ``runs`` the conditions."""
-
-    revolutions: pd.DataFrame
-    modes: pd.DataFrame
-    quality: pd.DataFrame
-    runs: pd.DataFrame
-    config: CampaignConfig
-    reference: str  # where fz/fx/fy come from
 
 
 def _table(out: Path, name: str) -> pd.DataFrame:

@@ -1,0 +1,79 @@
+"""Inputs of a run's Rerun recording, read from the ingested run and the report inputs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.roles_io import RolesMissing, WheelSignals, load_roles, load_wheel
+from reports.inputs import ReportInputs
+from reports.recording import VEHICLE_ROLES, WheelData, maneuver_windows, truth_frame
+
+
+def wheel_data(signals: WheelSignals, revolutions: pd.DataFrame | None = None) -> WheelData:
+    """:class:`WheelData` from a wheel's ingested signals and its revolution table.
+
+    The angle comes from the encoder (a sawtooth: ``2 pi * v / full_scale``; a pulse counter:
+    ``2 pi * (count mod ppr) / ppr``), else from the revolution boundaries (linear between starts).
+    The angular speed is the per-revolution ``omega_rad_s`` interpolated at the samples.
+    """
+    t = np.asarray(signals.time_ns, dtype=np.int64)
+    tf = t.astype(np.float64)
+    angle = None
+    options = signals.encoder_options or {}
+    if signals.encoder is not None and options.get("mode") == "sawtooth" and options.get("full_scale"):
+        frac = np.clip(np.asarray(signals.encoder, dtype=np.float64) / float(options["full_scale"]), 0, 1)
+        angle = np.mod(2.0 * np.pi * frac, 2.0 * np.pi)
+    elif signals.encoder is not None and options.get("mode") == "pulses" and options.get("ppr"):
+        ppr = float(options["ppr"])
+        angle = 2.0 * np.pi * np.mod(np.asarray(signals.encoder, dtype=np.float64), ppr) / ppr
+    omega = None
+    if revolutions is not None and len(revolutions):
+        revs = revolutions.sort_values("t_start_ns")
+        starts = revs.t_start_ns.to_numpy(dtype=np.float64)
+        if angle is None and len(starts) > 1:
+            turns = np.interp(tf, starts, np.arange(len(starts), dtype=np.float64), left=np.nan, right=np.nan)
+            angle = 2.0 * np.pi * np.mod(turns, 1.0)
+        centre = ((revs.t_start_ns + revs.t_end_ns) / 2).to_numpy(dtype=np.float64)
+        w = revs.omega_rad_s.to_numpy(dtype=np.float64)
+        ok = np.isfinite(w)
+        if ok.sum() > 0:
+            omega = np.interp(tf, centre[ok], w[ok])
+    return WheelData(t, signals.radial, signals.circ, signals.lat, angle, omega, signals.sample_rate_hz)
+
+
+def vehicle_series(run_folder: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The vehicle roles of an ingested run (``OUT/ingested/run=<id>``) keyed as in
+    :data:`VEHICLE_ROLES` (SI units: m/s, m/s^2, rad, rad/s); missing roles are left out."""
+    roles = load_roles(run_folder, list(VEHICLE_ROLES.values()))
+    return {
+        key: (roles[role].time_ns, roles[role].values)
+        for key, role in VEHICLE_ROLES.items()
+        if role in roles and len(roles[role].values)
+    }
+
+
+def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any]:
+    """Keyword arguments of :func:`reports.recording.write_recording` for ``run``."""
+    folder = out / "ingested" / f"run={run}"
+    revs = inputs.revolutions[inputs.revolutions.run == run]
+    wheels = {}
+    for wheel in sorted(revs.wheel.unique()):
+        try:
+            wheels[wheel] = wheel_data(load_wheel(folder, wheel), revs[revs.wheel == wheel])
+        except RolesMissing:
+            continue
+    vehicle = vehicle_series(folder)
+    modes = inputs.modes[inputs.modes.run == run] if not inputs.modes.empty else inputs.modes
+    t0 = min((int(w.time_ns[0]) for w in wheels.values() if len(w.time_ns)), default=0)
+    return {
+        "wheels": wheels,
+        "vehicle": vehicle,
+        "features": revs,
+        "modes": modes,
+        "truth": truth_frame(revs),
+        "full_rate_windows_s": maneuver_windows(vehicle, t0),
+    }

@@ -1,0 +1,660 @@
+"""Rerun recordings of one run (``recordings/<run_id>.rrd``): raw signals, features, truth, modes.
+
+Everything is logged column-wise (``send_columns`` with whole arrays); ``log`` is used only for
+static metadata (series names and colours, the spectrogram image). One timeline, ``time``: a
+duration in ns since the run start (the first sample of any logged signal; the absolute start is
+sent as the recording's start time when the clock is absolute).
+
+Entities (application id ``tirepipe``; ``<wheel>`` is FL, FR, RL or RR):
+
+- ``/<wheel>/raw/{radial,circ,lat}``: in-tire accelerations, m/s^2, at the full sample rate inside
+  the full-rate windows only (a clear at each window's end breaks the line);
+- ``/<wheel>/raw/{radial,circ,lat}/minmax``: the same signal min/max-decimated over the whole run,
+  two series (``min``, ``max``) per bin of ``1 / decimate_to_hz``;
+- ``/<wheel>/encoder/angle``: wheel angle from the encoder, rad in [0, 2 pi), full rate in the
+  full-rate windows only (``/<wheel>/revolutions`` counts the turns everywhere);
+- ``/<wheel>/omega``: angular speed, rad/s, subsampled to ``decimate_to_hz / 4``;
+- ``/<wheel>/features/{contact_length_m,radial_peak_diff,lat_mean_cp,lat_rms_cp,defl_a2}``: the
+  per-revolution features (m, m/s^2, m/s^2, m/s^2, 1/m) at each revolution's centre time, valid
+  revolutions only; ``/<wheel>/features/valid``: 1 / 0 for every revolution (valid / rejected);
+- ``/<wheel>/edges/{lead,trail}``: contact-patch edge markers, points at each edge time with the
+  radial acceleration there as value (they overlay the radial plot);
+- ``/<wheel>/revolutions``: the revolution number, a step at each revolution start;
+- ``/<wheel>/modes/first_mode_hz``: first circumferential mode, Hz, at each steady window's centre;
+- ``/<wheel>/modes/spectrogram``: spectrogram of the circumferential signal, a static RGB image
+  (time to the right, frequency up), its axes in the entity's ``t_start_s``, ``t_end_s``
+  (s since the run start), ``f_min_hz``, ``f_max_hz`` and colour range ``db_min``, ``db_max``;
+- ``/<wheel>/truth/{fz_n,fx_n,fy_n,contact_length_m}``: the reference forces (N) and contact
+  length (m) per revolution, where the campaign has them;
+- ``/vehicle/{speed,ax,ay,steer,yaw_rate}``: vehicle signals (m/s, m/s^2, m/s^2, steering-wheel
+  angle in rad, rad/s), as logged inside the full-rate windows, subsampled to
+  ``decimate_to_hz / 4`` elsewhere.
+
+Level of detail: the viewer keeps a recording in RAM, so full-rate raw data is logged only for
+the first ``max_full_rate_s`` seconds of the run plus the ``full_rate_windows_s`` (seconds since
+the run start, e.g. the maneuver events of :func:`maneuver_windows`); the ``minmax`` envelope
+covers the whole run. A 1-hour 5 kHz run of two wheels gives about 6 M rows, 150 MB on disk and
+250 MiB uncompressed (what the viewer holds) at ``decimate_to_hz=200``; the envelope is most of it
+and scales with ``decimate_to_hz`` (tests/reports/test_recording.py measures it). Full rate
+everywhere: ``max_full_rate_s=math.inf`` (or a window ``(0, math.inf)``). :func:`recording_options`
+parses a ``[recordings]`` table (``max_full_rate_s``, ``decimate_to_hz``, ``full_rate_windows_s`` as
+a list of ``[start_s, end_s]``, ``events``: add the maneuver windows) into these arguments.
+
+No network: ``RERUN_TELEMETRY_ENABLED=false`` is set before rerun is imported, and
+:func:`rerun_env` is the environment to run the ``rerun`` CLI / viewer with. In rerun 0.41 the
+CLI's usage analytics ignore ``RERUN_TELEMETRY_ENABLED``; they are off when ``CI`` is set (or after
+``rerun analytics disable``), so :func:`rerun_env` sets ``CI=1`` and ``TELEMETRY_ENABLED=false``
+as well. The SDK writing a file sends nothing.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+os.environ["RERUN_TELEMETRY_ENABLED"] = "false"  # before rerun is imported: no usage data
+os.environ["TELEMETRY_ENABLED"] = "false"  # the SDK's and CLI's OpenTelemetry switch
+
+import numpy as np
+import pandas as pd
+import rerun as rr
+import rerun.blueprint as rrb
+from scipy import signal as sps
+
+__all__ = [
+    "APPLICATION_ID",
+    "FEATURES",
+    "TRUTH",
+    "VEHICLE_ROLES",
+    "RecordingSummary",
+    "WheelData",
+    "maneuver_windows",
+    "recording_blueprint",
+    "recording_options",
+    "rerun_env",
+    "spectrogram",
+    "truth_frame",
+    "view_command",
+    "write_recording",
+]
+
+APPLICATION_ID = "tirepipe"
+TIMELINE = "time"
+AXES = ("radial", "circ", "lat")
+FEATURES = ("contact_length_m", "radial_peak_diff", "lat_mean_cp", "lat_rms_cp", "defl_a2")
+TRUTH = ("fz_n", "fx_n", "fy_n", "contact_length_m")
+VEHICLE_ROLES = {
+    "speed": "vehicle.speed",
+    "ax": "vehicle.ax",
+    "ay": "vehicle.ay",
+    "steer": "vehicle.steer_angle",
+    "yaw_rate": "vehicle.yaw_rate",
+}
+SLOW_DIVISOR = 4.0  # omega and the vehicle signals outside the windows: at decimate_to_hz / 4
+SPECTROGRAM_MAX_HZ = 400.0
+SPECTROGRAM_COLUMNS = 1024
+_COLOURS = {"min": (90, 140, 230), "max": (230, 110, 80), "lead": (40, 200, 90), "trail": (200, 60, 200)}
+
+
+# --------------------------------------------------------------------------------------------
+# inputs
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WheelData:
+    """The raw signals of one wheel on one time base.
+
+    ``time_ns``: int64 ns on the clock of the feature tables; ``radial``, ``circ``, ``lat``: m/s^2
+    (CONTRACT.md axes); ``angle_rad``: encoder angle in [0, 2 pi) (None without an encoder);
+    ``omega_rad_s``: angular speed, rad/s (None when unknown); ``sample_rate_hz`` 0 = from the times.
+    """
+
+    time_ns: np.ndarray
+    radial: np.ndarray
+    circ: np.ndarray
+    lat: np.ndarray
+    angle_rad: np.ndarray | None = None
+    omega_rad_s: np.ndarray | None = None
+    sample_rate_hz: float = 0.0
+
+    @property
+    def rate_hz(self) -> float:
+        """The sample rate, Hz (given, or from the median sample spacing)."""
+        if self.sample_rate_hz > 0:
+            return float(self.sample_rate_hz)
+        if len(self.time_ns) < 2:
+            return 0.0
+        return 1e9 / float(np.median(np.diff(self.time_ns)))
+
+
+@dataclass
+class RecordingSummary:
+    """What :func:`write_recording` wrote: ``rows`` per entity path, file size in bytes, wall time
+    in s, the run start (ns, clock of the inputs), its duration (s) and the merged full-rate
+    windows (s since the run start)."""
+
+    path: Path
+    run_id: str
+    bytes: int
+    write_s: float
+    t0_ns: int
+    duration_s: float
+    full_rate_windows_s: list[tuple[float, float]]
+    rows: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def total_rows(self) -> int:
+        """Rows over all entities (one row = one time point of one entity)."""
+        return int(sum(self.rows.values()))
+
+
+def truth_frame(revolutions: pd.DataFrame) -> pd.DataFrame | None:
+    """The reference values of ``ReportInputs.revolutions`` (already matched to the feature
+    revolutions) as the ``truth`` of :func:`write_recording`: ``wheel``, ``time_ns`` (revolution
+    centre), ``fz_n``, ``fx_n``, ``fy_n`` (N), ``contact_length_m`` (m); None when all are NaN."""
+    source = {"fz_n": "fz_n", "fx_n": "fx_n", "fy_n": "fy_n", "true_contact_length_m": "contact_length_m"}
+    present = [c for c in source if c in revolutions]
+    if not present or not revolutions[present].notna().to_numpy().any():
+        return None
+    centre = revolutions.get("t_centre_ns")
+    if centre is None:
+        centre = (revolutions.t_start_ns + revolutions.t_end_ns) // 2
+    frame = pd.DataFrame({"wheel": revolutions.wheel.astype(str), "time_ns": centre.astype(np.int64)})
+    for column in present:
+        frame[source[column]] = revolutions[column].to_numpy(dtype=np.float64)
+    return frame.reset_index(drop=True)
+
+
+def maneuver_windows(
+    vehicle: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    t0_ns: int,
+    steer_threshold_rad: float = 0.05,
+    ax_threshold_m_s2: float = 1.5,
+    before_s: float = 2.0,
+    after_s: float = 8.0,
+    max_total_s: float = 60.0,
+    smooth_s: float = 0.2,
+) -> list[tuple[float, float]]:
+    """Windows around maneuver events (s since ``t0_ns``), for full-rate logging.
+
+    An event is where the steering-wheel angle leaves its starting value by more than
+    ``steer_threshold_rad`` or the longitudinal acceleration by more than ``ax_threshold_m_s2``
+    (the start value: the median of the first second; both signals smoothed by a ``smooth_s``
+    moving average first). Each event gives ``[onset - before_s,
+    onset + after_s]``; overlapping windows merge; the total is capped at ``max_total_s``.
+    """
+    windows: list[tuple[float, float]] = []
+    for key, threshold in (("steer", steer_threshold_rad), ("ax", ax_threshold_m_s2)):
+        if key not in vehicle:
+            continue
+        t, x = (np.asarray(a) for a in vehicle[key])
+        if len(t) < 2:
+            continue
+        ts = (t.astype(np.int64) - int(t0_ns)) / 1e9
+        x = np.nan_to_num(np.asarray(x, dtype=np.float64))
+        width = max(1, round(smooth_s / max(float(np.median(np.diff(ts))), 1e-9)))
+        if width > 1:  # a centred moving average: single spikes are no event
+            x = np.convolve(
+                np.pad(x, (width // 2, width - 1 - width // 2), mode="edge"), np.ones(width) / width, "valid"
+            )
+        base = float(np.median(x[ts <= ts[0] + 1.0]))
+        above = np.abs(x - base) > threshold
+        onsets = np.flatnonzero(above & ~np.concatenate([[False], above[:-1]]))
+        windows += [(max(0.0, ts[i] - before_s), ts[i] + after_s) for i in onsets]
+    merged = _merge(windows)
+    out, total = [], 0.0
+    for a, b in merged:
+        if total >= max_total_s:
+            break
+        b = min(b, a + (max_total_s - total))
+        out.append((a, b))
+        total += b - a
+    return out
+
+
+def recording_options(table: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``[recordings]`` of campaign.toml as keyword arguments of :func:`write_recording`.
+
+    Keys: ``max_full_rate_s`` (s, ``inf`` for full rate everywhere), ``decimate_to_hz`` (Hz),
+    ``full_rate_windows_s`` (list of ``[start_s, end_s]``), ``events`` (bool, default true: add
+    :func:`maneuver_windows`; returned as ``events`` for the caller). Unknown keys raise ValueError.
+    """
+    table = dict(table or {})
+    known = {"max_full_rate_s", "decimate_to_hz", "full_rate_windows_s", "events"}
+    unknown = set(table) - known
+    if unknown:
+        raise ValueError(f"recordings: unknown keys {sorted(unknown)}; known: {sorted(known)}")
+    options: dict[str, Any] = {"events": bool(table.get("events", True))}
+    if "max_full_rate_s" in table:
+        options["max_full_rate_s"] = float(table["max_full_rate_s"])
+    if "decimate_to_hz" in table:
+        rate = float(table["decimate_to_hz"])
+        if not rate > 0:
+            raise ValueError("recordings.decimate_to_hz must be > 0")
+        options["decimate_to_hz"] = rate
+    if "full_rate_windows_s" in table:
+        windows = [(float(a), float(b)) for a, b in table["full_rate_windows_s"]]
+        if any(b < a for a, b in windows):
+            raise ValueError("recordings.full_rate_windows_s: each window is [start_s, end_s], start <= end")
+        options["full_rate_windows_s"] = windows
+    return options
+
+
+# --------------------------------------------------------------------------------------------
+# level of detail
+# --------------------------------------------------------------------------------------------
+
+
+def _merge(windows: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    out: list[tuple[float, float]] = []
+    for a, b in sorted((float(a), float(b)) for a, b in windows if b > a):
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
+
+
+def _in_windows(t_rel_ns: np.ndarray, windows_s: Sequence[tuple[float, float]]) -> np.ndarray:
+    """Boolean mask of the samples inside any window (``t_rel_ns`` sorted)."""
+    mask = np.zeros(len(t_rel_ns), dtype=bool)
+    for a, b in windows_s:
+        lo = np.searchsorted(t_rel_ns, a * 1e9 if math.isfinite(a) else -np.inf, side="left")
+        hi = np.searchsorted(t_rel_ns, b * 1e9 if math.isfinite(b) else np.inf, side="right")
+        mask[lo:hi] = True
+    return mask
+
+
+def _bins(t_rel_ns: np.ndarray, bin_ns: float) -> tuple[np.ndarray, np.ndarray]:
+    """Start index of each occupied time bin and the bin's centre time (ns)."""
+    index = np.floor(t_rel_ns / bin_ns).astype(np.int64)
+    starts = np.flatnonzero(np.concatenate([[True], index[1:] != index[:-1]]))
+    centre = ((index[starts] + 0.5) * bin_ns).astype(np.int64)
+    return starts, centre
+
+
+def _minmax(x: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """(n_bins, 2) min and max of ``x`` per bin (NaN ignored)."""
+    with np.errstate(invalid="ignore"):
+        return np.stack([np.fmin.reduceat(x, starts), np.fmax.reduceat(x, starts)], axis=1)
+
+
+def _lod_index(t_rel_ns: np.ndarray, full: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Indices to keep: every sample where ``full``, the first of each ``1 / rate_hz`` bin elsewhere."""
+    starts, _ = _bins(t_rel_ns, 1e9 / rate_hz)
+    keep = full.copy()
+    keep[starts] = True
+    return np.flatnonzero(keep)
+
+
+# --------------------------------------------------------------------------------------------
+# spectrogram
+# --------------------------------------------------------------------------------------------
+
+
+def spectrogram(
+    x: np.ndarray,
+    sample_rate_hz: float,
+    max_hz: float = SPECTROGRAM_MAX_HZ,
+    max_columns: int = SPECTROGRAM_COLUMNS,
+    segment_s: float = 0.25,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Power spectrogram of ``x`` (m/s^2), dB re 1 (m/s^2)^2/Hz, with at most ``max_columns`` columns.
+
+    Hann segments of ``segment_s`` (rounded to a power of two of samples), half overlapping; for long
+    records each column is the Welch mean of the segments of its span, so memory and output stay
+    bounded. Returns (frequencies in Hz up to ``max_hz``, column centres in s from the first sample,
+    power (n_freq, n_columns) in dB).
+    """
+    x = np.nan_to_num(np.asarray(x, dtype=np.float64))
+    fs = float(sample_rate_hz)
+    nperseg = int(2 ** round(math.log2(max(16.0, segment_s * fs))))
+    if len(x) < nperseg:
+        return np.zeros(0), np.zeros(0), np.zeros((0, 0))
+    hop = max(nperseg // 2, math.ceil(len(x) / max_columns))
+    if hop <= nperseg:
+        f, tc, power = sps.spectrogram(
+            x, fs, window="hann", nperseg=nperseg, noverlap=nperseg - hop, detrend="constant"
+        )
+    else:
+        n_cols = len(x) // hop
+        blocks = x[: n_cols * hop].reshape(n_cols, hop)
+        parts, f = [], np.zeros(0)
+        for lo in range(0, n_cols, 64):  # a few columns at a time: bounded scratch memory
+            f, p = sps.welch(blocks[lo : lo + 64], fs, window="hann", nperseg=nperseg, axis=-1)
+            parts.append(p)
+        power = np.concatenate(parts, axis=0).T
+        tc = (np.arange(n_cols) + 0.5) * hop / fs
+    keep = f <= min(max_hz, fs / 2)
+    return f[keep], tc, 10.0 * np.log10(np.maximum(power[keep], 1e-20))
+
+
+def _spectrogram_image(power_db: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """RGB uint8 image (frequency up, time right) of a dB spectrogram, with its colour range."""
+    from matplotlib import colormaps
+
+    lo, hi = (float(v) for v in np.percentile(power_db, [5.0, 99.5]))
+    scaled = np.clip((power_db - lo) / max(hi - lo, 1e-9), 0.0, 1.0)[::-1]
+    rgb = (colormaps["viridis"](scaled)[..., :3] * 255).astype(np.uint8)
+    return np.ascontiguousarray(rgb), lo, hi
+
+
+# --------------------------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------------------------
+
+
+def _time(t_rel_ns: np.ndarray) -> rr.TimeColumn:
+    return rr.TimeColumn(TIMELINE, duration=np.asarray(t_rel_ns, dtype=np.int64).astype("timedelta64[ns]"))
+
+
+class _Writer:
+    def __init__(self, rec: rr.RecordingStream, t0_ns: int) -> None:
+        self.rec = rec
+        self.t0 = int(t0_ns)
+        self.rows: dict[str, int] = {}
+
+    def rel(self, t_ns: np.ndarray) -> np.ndarray:
+        return np.asarray(t_ns, dtype=np.int64) - self.t0
+
+    def scalars(self, path: str, t_rel_ns: np.ndarray, values: np.ndarray) -> None:
+        """One send_columns of a scalar (1-D values) or a multi-series (n, k) block."""
+        if len(t_rel_ns) == 0:
+            return
+        values = np.asarray(values, dtype=np.float64)
+        self.rec.send_columns(path, indexes=[_time(t_rel_ns)], columns=rr.Scalars.columns(scalars=values))
+        self.rows[path] = self.rows.get(path, 0) + len(t_rel_ns)
+
+    def clears(self, path: str, t_rel_ns: np.ndarray) -> None:
+        if len(t_rel_ns):
+            flags = np.zeros(len(t_rel_ns), dtype=bool)
+            self.rec.send_columns(
+                path, indexes=[_time(t_rel_ns)], columns=rr.Clear.columns(is_recursive=flags)
+            )
+
+    def style(self, path: str, archetype: Any) -> None:
+        self.rec.log(path, archetype, static=True)
+
+    def finite(self, path: str, t_ns: np.ndarray, values: np.ndarray) -> None:
+        values = np.asarray(values, dtype=np.float64)
+        t_ns = np.asarray(t_ns)
+        ok = np.isfinite(values) & (t_ns > np.iinfo(np.int64).min)
+        order = np.argsort(t_ns[ok], kind="stable")
+        self.scalars(path, self.rel(t_ns[ok][order]), values[ok][order])
+
+
+def _write_wheel(
+    w: _Writer,
+    wheel: str,
+    data: WheelData,
+    windows_s: list[tuple[float, float]],
+    decimate_to_hz: float,
+    notes: list[str],
+) -> None:
+    t_rel = w.rel(data.time_ns)
+    if len(t_rel) == 0:
+        notes.append(f"{wheel}: no samples")
+        return
+    full = _in_windows(t_rel, windows_s)
+    starts, centres = _bins(t_rel, 1e9 / decimate_to_hz)
+    step_ns = 1e9 / data.rate_hz if data.rate_hz > 0 else 0.0
+    # end of each full-rate stretch (where the next sample is not full rate): a clear breaks the line
+    stretch_end = np.flatnonzero(full & ~np.concatenate([full[1:], [False]]))
+    for axis in AXES:
+        x = np.asarray(getattr(data, axis), dtype=np.float64)
+        path = f"/{wheel}/raw/{axis}"
+        w.style(path, rr.SeriesLines(names=axis))
+        w.scalars(path, t_rel[full], x[full])
+        w.clears(path, t_rel[stretch_end] + max(1, int(step_ns / 2)))
+        w.style(
+            f"{path}/minmax", rr.SeriesLines(names=["min", "max"], colors=[_COLOURS["min"], _COLOURS["max"]])
+        )
+        w.scalars(f"{path}/minmax", centres, _minmax(x, starts))
+    if data.angle_rad is not None:  # a sawtooth: only readable at full rate
+        w.style(f"/{wheel}/encoder/angle", rr.SeriesLines(names="angle"))
+        w.scalars(f"/{wheel}/encoder/angle", t_rel[full], np.asarray(data.angle_rad)[full])
+    else:
+        notes.append(f"{wheel}: no encoder angle")
+    if data.omega_rad_s is not None:
+        keep = _lod_index(t_rel, np.zeros(len(t_rel), dtype=bool), decimate_to_hz / SLOW_DIVISOR)
+        w.style(f"/{wheel}/omega", rr.SeriesLines(names="omega"))
+        w.scalars(f"/{wheel}/omega", t_rel[keep], np.asarray(data.omega_rad_s, dtype=np.float64)[keep])
+    f, tc, power = spectrogram(data.circ, data.rate_hz)
+    if power.size:
+        image, lo, hi = _spectrogram_image(power)
+        w.rec.log(
+            f"/{wheel}/modes/spectrogram",
+            rr.Image(image, color_model="RGB"),
+            rr.AnyValues(
+                t_start_s=float(t_rel[0] / 1e9 + tc[0]),
+                t_end_s=float(t_rel[0] / 1e9 + tc[-1]),
+                f_min_hz=float(f[0]),
+                f_max_hz=float(f[-1]),
+                db_min=lo,
+                db_max=hi,
+            ),
+            static=True,
+        )
+        w.rows[f"/{wheel}/modes/spectrogram"] = 1
+    else:
+        notes.append(f"{wheel}: record too short for a spectrogram")
+
+
+def _write_features(w: _Writer, wheel: str, revs: pd.DataFrame, radial: WheelData | None) -> None:
+    if revs.empty:
+        return
+    revs = revs.sort_values("t_start_ns")
+    centre = ((revs.t_start_ns + revs.t_end_ns) // 2).to_numpy(dtype=np.int64)
+    valid = revs.valid.to_numpy(dtype=bool) if "valid" in revs else np.ones(len(revs), dtype=bool)
+    for name in FEATURES:
+        if name in revs:
+            w.style(f"/{wheel}/features/{name}", rr.SeriesPoints(names=name, marker_sizes=2.0))
+            w.finite(f"/{wheel}/features/{name}", centre[valid], revs[name].to_numpy(np.float64)[valid])
+    w.style(f"/{wheel}/features/valid", rr.SeriesLines(names="valid", interpolation_mode="StepMid"))
+    w.scalars(f"/{wheel}/features/valid", w.rel(centre), valid.astype(np.float64))
+    number = revs.rev.to_numpy(np.float64) if "rev" in revs else np.arange(len(revs), dtype=np.float64)
+    w.style(f"/{wheel}/revolutions", rr.SeriesLines(names="revolution", interpolation_mode="StepAfter"))
+    w.scalars(f"/{wheel}/revolutions", w.rel(revs.t_start_ns.to_numpy(np.int64)), number)
+    for edge in ("lead", "trail"):
+        column = f"t_{edge}_ns"
+        if column not in revs:
+            continue
+        t = pd.to_numeric(revs[column], errors="coerce").to_numpy(np.float64)
+        t = np.sort(t[np.isfinite(t)]).astype(np.int64)
+        if radial is not None and len(radial.time_ns) > 1:
+            value = np.interp(t.astype(np.float64), radial.time_ns.astype(np.float64), radial.radial)
+        else:
+            value = np.zeros(len(t))
+        path = f"/{wheel}/edges/{edge}"
+        w.style(path, rr.SeriesPoints(names=edge, colors=_COLOURS[edge], markers="Diamond", marker_sizes=3.0))
+        w.scalars(path, w.rel(t), value)
+
+
+def _write_modes(w: _Writer, wheel: str, modes: pd.DataFrame) -> None:
+    if modes.empty or "freq_hz" not in modes:
+        return
+    first = modes[modes["mode"] == modes["mode"].min()] if "mode" in modes else modes
+    first = first.sort_values("t_start_ns")
+    centre = ((first.t_start_ns + first.t_end_ns) // 2).to_numpy(np.int64)
+    w.style(f"/{wheel}/modes/first_mode_hz", rr.SeriesLines(names="first mode"))
+    w.finite(f"/{wheel}/modes/first_mode_hz", centre, first.freq_hz.to_numpy(np.float64))
+
+
+def write_recording(
+    path: Path,
+    run_id: str,
+    wheels: Mapping[str, WheelData],
+    vehicle: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    features: pd.DataFrame,
+    modes: pd.DataFrame,
+    truth: pd.DataFrame | None,
+    full_rate_windows_s: list[tuple[float, float]] | None = None,
+    decimate_to_hz: float = 200.0,
+    max_full_rate_s: float = 20.0,
+) -> RecordingSummary:
+    """Write the Rerun recording of one run to ``path`` (with its blueprint) and summarise it.
+
+    Args:
+        path: the ``.rrd`` file to write (replaced).
+        run_id: the run (recording name).
+        wheels: wheel name -> :class:`WheelData`.
+        vehicle: vehicle signal name (``speed``, ``ax``, ``ay``, ``steer``, ...) -> (time ns, SI values).
+        features: the run's revolution table (``wheel``, ``rev``, ``t_start_ns``, ``t_end_ns``,
+            ``t_lead_ns``, ``t_trail_ns``, :data:`FEATURES`, ``valid``), all wheels.
+        modes: the run's mode table (``wheel``, ``t_start_ns``, ``t_end_ns``, ``mode``, ``freq_hz``).
+        truth: ``wheel``, ``time_ns`` and any of :data:`TRUTH` (see :func:`truth_frame`), or None.
+        full_rate_windows_s: extra full-rate windows, s since the run start.
+        decimate_to_hz: bin rate of the min/max envelope and of the subsampled series, Hz.
+        max_full_rate_s: the first seconds of the run logged at full rate (``inf``: everything).
+
+    The run start is the earliest sample of the wheels and the vehicle signals.
+    """
+    began = time.perf_counter()
+    path = Path(path)
+    firsts = [int(d.time_ns[0]) for d in wheels.values() if len(d.time_ns)]
+    firsts += [int(np.min(t)) for t, _ in vehicle.values() if len(t)]
+    lasts = [int(d.time_ns[-1]) for d in wheels.values() if len(d.time_ns)]
+    lasts += [int(np.max(t)) for t, _ in vehicle.values() if len(t)]
+    t0 = min(firsts) if firsts else 0
+    duration_s = (max(lasts) - t0) / 1e9 if lasts else 0.0
+    windows = _merge([(0.0, float(max_full_rate_s)), *(full_rate_windows_s or [])])
+    notes: list[str] = []
+
+    blueprint = recording_blueprint(list(wheels), list(vehicle), truth is not None)
+    rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
+    rec.save(path)
+    with rec:
+        rec.send_blueprint(blueprint, make_active=True, make_default=True)  # opens with this layout
+        rec.send_recording_name(run_id)
+        if t0 > 10**17:  # an absolute (Unix epoch) clock
+            rec.send_recording_start_time_nanos(t0)
+        w = _Writer(rec, t0)
+        for wheel, data in wheels.items():
+            _write_wheel(w, wheel, data, windows, decimate_to_hz, notes)
+        for wheel in sorted(set(features.wheel.astype(str)) if "wheel" in features else []):
+            revs = features[features.wheel.astype(str) == wheel]
+            _write_features(w, wheel, revs, wheels.get(wheel))
+        for wheel in sorted(set(modes.wheel.astype(str)) if "wheel" in modes else []):
+            _write_modes(w, wheel, modes[modes.wheel.astype(str) == wheel])
+        if truth is not None and not truth.empty:
+            for wheel, group in truth.groupby(truth.wheel.astype(str)):
+                group = group.sort_values("time_ns")
+                for name in TRUTH:
+                    if name in group and group[name].notna().any():
+                        w.style(f"/{wheel}/truth/{name}", rr.SeriesLines(names=f"true {name}"))
+                        w.finite(f"/{wheel}/truth/{name}", group.time_ns.to_numpy(np.int64), group[name])
+        else:
+            notes.append("no reference values (truth) for this run")
+        for name, (t, x) in vehicle.items():
+            t = np.asarray(t, dtype=np.int64)
+            order = np.argsort(t, kind="stable")
+            t_rel, x = w.rel(t[order]), np.asarray(x, dtype=np.float64)[order]
+            keep = _lod_index(t_rel, _in_windows(t_rel, windows), decimate_to_hz / SLOW_DIVISOR)
+            w.style(f"/vehicle/{name}", rr.SeriesLines(names=name))
+            w.scalars(f"/vehicle/{name}", t_rel[keep], x[keep])
+    size = path.stat().st_size
+    return RecordingSummary(
+        path, run_id, size, time.perf_counter() - began, t0, duration_s, windows, w.rows, notes
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# blueprint and viewing
+# --------------------------------------------------------------------------------------------
+
+
+def recording_blueprint(wheels: Sequence[str], vehicle: Sequence[str], truth: bool = True) -> rrb.Blueprint:
+    """The default layout: per wheel (a column each) the three axes with their envelope and the edge
+    markers, below them tabs with the features (and truth), the encoder / angular speed, the modes;
+    the vehicle signals in a column on the side. ``recording_blueprint(...).save(APPLICATION_ID,
+    path)`` writes it as an ``.rbl``; :func:`write_recording` sends it inside the recording."""
+    columns: list[rrb.Container] = []
+    for wheel in wheels:
+        axes = [
+            rrb.TimeSeriesView(
+                name=f"{wheel} {axis}",
+                origin="/",
+                contents=[f"/{wheel}/raw/{axis}/**"] + ([f"/{wheel}/edges/**"] if axis == "radial" else []),
+            )
+            for axis in AXES
+        ]
+        feature_views = [
+            rrb.TimeSeriesView(
+                name=f"{wheel} {name}",
+                origin="/",
+                contents=[f"/{wheel}/features/{name}"]
+                + ([f"/{wheel}/truth/contact_length_m"] if truth and name == "contact_length_m" else []),
+            )
+            for name in (*FEATURES, "valid")
+        ]
+        tabs: list[rrb.Container | rrb.View] = [rrb.Grid(*feature_views, grid_columns=3, name="features")]
+        if truth:
+            tabs.append(
+                rrb.Grid(
+                    *[
+                        rrb.TimeSeriesView(
+                            name=f"{wheel} true {n}", origin="/", contents=[f"/{wheel}/truth/{n}"]
+                        )
+                        for n in TRUTH
+                    ],
+                    grid_columns=2,
+                    name="truth",
+                )
+            )
+        tabs.append(
+            rrb.Vertical(
+                rrb.TimeSeriesView(
+                    name=f"{wheel} encoder angle", origin="/", contents=[f"/{wheel}/encoder/**"]
+                ),
+                rrb.TimeSeriesView(name=f"{wheel} omega", origin="/", contents=[f"/{wheel}/omega"]),
+                rrb.TimeSeriesView(
+                    name=f"{wheel} revolutions", origin="/", contents=[f"/{wheel}/revolutions"]
+                ),
+                name="wheel",
+            )
+        )
+        tabs.append(
+            rrb.Vertical(
+                rrb.TimeSeriesView(
+                    name=f"{wheel} first mode", origin="/", contents=[f"/{wheel}/modes/first_mode_hz"]
+                ),
+                rrb.Spatial2DView(
+                    name=f"{wheel} circ spectrogram", origin=f"/{wheel}/modes/spectrogram", contents="$origin"
+                ),
+                name="modes",
+            )
+        )
+        columns.append(
+            rrb.Vertical(*axes, rrb.Tabs(*tabs, name=f"{wheel} details"), row_shares=[1, 1, 1, 2], name=wheel)
+        )
+    side = [rrb.TimeSeriesView(name=name, origin="/", contents=[f"/vehicle/{name}"]) for name in vehicle]
+    if side:
+        columns.append(rrb.Vertical(*side, name="vehicle"))
+    shares = [3.0] * len(wheels) + ([1.5] if side else [])
+    return rrb.Blueprint(
+        rrb.Horizontal(*columns, column_shares=shares), collapse_panels=False, auto_views=False
+    )
+
+
+def rerun_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The environment to run the ``rerun`` CLI or viewer with: telemetry and usage analytics off."""
+    env = dict(os.environ if base is None else base)
+    env.update({"RERUN_TELEMETRY_ENABLED": "false", "TELEMETRY_ENABLED": "false", "CI": "1"})
+    return env
+
+
+def view_command(path: Path) -> list[str]:
+    """The command that opens a recording in the Rerun viewer (run it with :func:`rerun_env`)."""
+    import shutil
+    import sys
+
+    local = Path(sys.executable).with_name("rerun")
+    exe = str(local) if local.exists() else (shutil.which("rerun") or "rerun")
+    return [exe, str(path)]
