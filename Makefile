@@ -29,7 +29,9 @@ demo: setup
 	$(BIN)/tirepipe ingest $(DEMO_LOGS) --out $(DEMO_OUT)
 	$(BIN)/tirepipe features $(DEMO_OUT)
 	$(BIN)/tirepipe validate $(DEMO_OUT) $(DEMO_LOGS)
+	$(BIN)/tirepipe report $(DEMO_OUT)
 	@echo "demo campaign: $(DEMO_LOGS)   ingested: $(DEMO_OUT)/ingested   features: $(DEMO_OUT)/features"
+	@echo "report: $(DEMO_OUT)/reports/index.html   recordings: $(DEMO_OUT)/recordings/*.rrd"
 
 test: setup
 	$(BIN)/python -m pytest -q

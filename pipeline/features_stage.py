@@ -23,11 +23,11 @@ from pipeline.errors import UsageError
 from pipeline.roles_io import (
     RolesMissing,
     WheelSignals,
+    instrumented_wheels,
     iter_wheel_chunks,
     load_roles,
     load_wheel,
     load_wheel_schema,
-    role_streams,
 )
 
 WHEELS = ("FL", "FR", "RL", "RR")
@@ -53,11 +53,6 @@ def feature_params(config: CampaignConfig) -> FeatureParams:
     if unknown:
         raise ConfigError(f"features: unknown keys {sorted(unknown)}; known: {sorted(known)}")
     return FeatureParams(**{k: float(v) for k, v in document.items()})
-
-
-def _instrumented(run_folder: Path) -> list[str]:
-    roles = role_streams(run_folder)
-    return [w for w in WHEELS if f"{w}.acc_radial" in roles]
 
 
 def _clip_levels(config: CampaignConfig, wheel: str) -> dict[str, float | None]:
@@ -312,7 +307,7 @@ def features_for_run(out: Path, run_id: str, config: CampaignConfig, noise_run: 
     run_folder = out / "ingested" / f"run={run_id}"
     result = RunFeatures(run_id)
     tables: dict[str, dict[str, pa.Table]] = {name: {} for name in TABLES}
-    for wheel in _instrumented(run_folder):
+    for wheel in instrumented_wheels(run_folder):
         if wheel not in config.wheels:
             raise ConfigError(f"wheels.{wheel}.radius_m: needed for the features of run {run_id}")
         noise_powers = None

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pipeline.roles_io import RolesMissing, WheelSignals, load_roles, load_wheel
+from pipeline.roles_io import RolesMissing, WheelSignals, instrumented_wheels, load_roles, load_wheel
 from reports.inputs import ReportInputs
 from reports.recording import VEHICLE_ROLES, WheelData, maneuver_windows, truth_frame
 
@@ -61,7 +61,7 @@ def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any
     folder = out / "ingested" / f"run={run}"
     revs = inputs.revolutions[inputs.revolutions.run == run]
     wheels = {}
-    for wheel in sorted(revs.wheel.unique()):
+    for wheel in instrumented_wheels(folder):
         try:
             wheels[wheel] = wheel_data(load_wheel(folder, wheel), revs[revs.wheel == wheel])
         except RolesMissing:

@@ -18,6 +18,7 @@ import pyarrow.parquet as pq
 
 from pipeline.errors import UsageError
 from pipeline.report_inputs import ReportInputs, load_report_inputs
+from pipeline.roles_io import load_roles, load_wheel
 
 REGRESSION_UNITS = {
     "slope": "target unit per feature unit",
@@ -35,6 +36,19 @@ class ReportOutcome:
     recordings: list[Path] = field(default_factory=list)
     recording_seconds: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class IngestedSignals:
+    """The :class:`reports.inputs.SignalSource` of an OUT folder: the roles of its ingested runs."""
+
+    out: Path
+
+    def vehicle(self, run: str, roles: list[str]) -> dict:
+        return load_roles(self.out / "ingested" / f"run={run}", list(roles))
+
+    def wheel(self, run: str, wheel: str):
+        return load_wheel(self.out / "ingested" / f"run={run}", wheel)
 
 
 def clock_offsets(out: Path) -> pd.DataFrame:
@@ -86,7 +100,13 @@ def build_reports(out: Path, inputs: ReportInputs) -> tuple[Path, dict[str, str]
     summary, confusion = regressions.pressure_classifier(inputs)
     alignment = regressions.alignment_table(inputs)
     offsets = clock_offsets(out)
-    pages = html.render_report(inputs, regs, clock_offsets=offsets, out=out)
+    pages = html.render_report(
+        inputs,
+        regs,
+        clock_offsets=offsets,
+        signals=IngestedSignals(out),
+        extra_tables={"Pressure classifier (confusion, windows)": confusion, "Wheel alignment": alignment},
+    )
     files: dict[str, bytes] = {
         "regressions.parquet": _parquet_bytes(_regression_table(regs)),
         "regressions.csv": regs.to_csv(index=False).encode(),
@@ -110,7 +130,7 @@ def build_recordings(out: Path, inputs: ReportInputs) -> tuple[list[Path], dict[
     folder = out / "recordings"
     folder.mkdir(parents=True, exist_ok=True)
     written, seconds = [], {}
-    for run in sorted(inputs.revolutions.run.unique()) if not inputs.revolutions.empty else []:
+    for run in sorted(p.name.split("=", 1)[1] for p in (out / "ingested").glob("run=*") if p.is_dir()):
         started = time.perf_counter()
         final = folder / f"{run}.rrd"
         tmp = folder / f".{run}.rrd.tmp"

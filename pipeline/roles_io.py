@@ -46,6 +46,12 @@ def role_streams(run_folder: Path) -> dict[str, Path]:
     return found
 
 
+def instrumented_wheels(run_folder: Path) -> list[str]:
+    """The wheels of an ingested run that have in-tire accelerometer roles."""
+    roles = role_streams(run_folder)
+    return [w for w in ("FL", "FR", "RL", "RR") if f"{w}.acc_radial" in roles]
+
+
 def load_roles(run_folder: Path, roles: list[str]) -> dict[str, RoleSeries]:
     """Load ``roles`` of one ingested run (``OUT/ingested/run=<id>``); missing roles are left out."""
     where = role_streams(run_folder)

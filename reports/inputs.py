@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import pandas as pd
 
@@ -21,3 +22,16 @@ class ReportInputs:
     runs: pd.DataFrame
     config: Any  # the campaign configuration (runs, wheels, vehicle)
     reference: str  # where fz/fx/fy come from
+
+
+class SignalSource(Protocol):
+    """Logged signals of the runs, provided by the pipeline (the reports never read files).
+
+    ``vehicle`` returns role -> an object with ``time_ns`` and ``values`` (SI) for the roles that
+    exist; ``wheel`` an object with ``time_ns``, ``sample_rate_hz``, ``radial``, ``circ``, ``lat``
+    (m/s^2), raising LookupError when the wheel has no signals.
+    """
+
+    def vehicle(self, run: str, roles: Sequence[str]) -> Mapping[str, Any]: ...
+
+    def wheel(self, run: str, wheel: str) -> Any: ...
