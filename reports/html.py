@@ -65,7 +65,7 @@ FEATURE_PANELS = (
     ("radial_peak_diff", "radial peak diff\nm/s²"),
     ("lat_mean_cp", "lat. mean in patch\nm/s²"),
     ("defl_a2", "deflection a2\n1/m"),
-    ("omega_rad_s", "ω\nrad/s"),
+    ("omega_rad_s", "wheel speed\nrad/s"),
 )
 # vehicle signals: (role, revolution column, axis label, scale to the plotted unit)
 VEHICLE_PANELS = (
