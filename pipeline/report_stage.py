@@ -121,9 +121,12 @@ def build_reports(out: Path, inputs: ReportInputs) -> tuple[Path, dict[str, str]
     files.update({name: text.encode() for name, text in pages.items()})
     classifier = (
         f"accuracy {summary.get('accuracy', float('nan')):.2f} over {summary.get('n_windows', 0)} windows"
-        f" ({summary.get('method', '')})" if summary else "no steady windows at equal speed"
+        f" ({summary.get('method', '')})"
+        if summary
+        else "no steady windows at equal speed"
     )
-    return _write_reports(out, files), {"ltr": regressions.ltr_note(inputs), "pressure classifier": classifier}
+    notes = {"ltr": regressions.ltr_note(inputs), "pressure classifier": classifier}
+    return _write_reports(out, files), notes
 
 
 def build_recordings(out: Path, inputs: ReportInputs) -> tuple[list[Path], dict[str, float]]:
