@@ -57,6 +57,7 @@ class CampaignConfig:
     daq_full_scale_v: float | None = None  # [daq] full_scale_v: the ADC range, for clipping
     daq_mains_hz: float | None = None  # [daq] mains_hz: the hum of the DAQ's power supply
     features: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [features]
+    recordings: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [recordings]
 
     def run(self, run_id: str) -> RunConfig:
         return self.runs.get(run_id, RunConfig(run_id))
@@ -178,6 +179,7 @@ def parse_config(document: dict[str, Any], source: Path | None = None) -> Campai
         daq_full_scale_v=None if full_scale is None else _number(full_scale, "daq.full_scale_v"),
         daq_mains_hz=None if daq.get("mains_hz") is None else _number(daq["mains_hz"], "daq.mains_hz"),
         features=MappingProxyType(features),
+        recordings=MappingProxyType(_table(document.get("recordings", {}), "recordings")),
     )
 
 

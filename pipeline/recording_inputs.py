@@ -8,9 +8,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from pipeline.config import ConfigError
 from pipeline.roles_io import RolesMissing, WheelSignals, instrumented_wheels, load_roles, load_wheel
 from reports.inputs import ReportInputs
-from reports.recording import VEHICLE_ROLES, WheelData, maneuver_windows, truth_frame
+from reports.recording import VEHICLE_ROLES, WheelData, maneuver_windows, recording_options, truth_frame
 
 
 def wheel_data(signals: WheelSignals, revolutions: pd.DataFrame | None = None) -> WheelData:
@@ -69,11 +70,19 @@ def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any
     vehicle = vehicle_series(folder)
     modes = inputs.modes[inputs.modes.run == run] if not inputs.modes.empty else inputs.modes
     t0 = min((int(w.time_ns[0]) for w in wheels.values() if len(w.time_ns)), default=0)
+    try:
+        options = recording_options(getattr(inputs.config, "recordings", None))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+    windows = list(options.pop("full_rate_windows_s", []))
+    if options.pop("events"):
+        windows += maneuver_windows(vehicle, t0)
     return {
         "wheels": wheels,
         "vehicle": vehicle,
         "features": revs,
         "modes": modes,
         "truth": truth_frame(revs),
-        "full_rate_windows_s": maneuver_windows(vehicle, t0),
+        "full_rate_windows_s": windows,
+        **options,
     }

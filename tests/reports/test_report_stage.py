@@ -60,3 +60,22 @@ def test_view_prints_how_to_open_without_a_display(reported, capsys, monkeypatch
     assert main(["view", "sine_med_30mph", "--out", str(reported.out)]) == 0
     assert "sine_med_30mph.rrd" in capsys.readouterr().out
     assert main(["view", "no_such_run", "--out", str(reported.out)]) == 2
+
+
+def test_html_regressions_equal_the_parquet(reported):
+    from io import StringIO
+
+    import pandas as pd
+
+    stored = pq.read_table(reported.out / "reports" / "regressions.parquet").to_pandas()
+    tables = pd.read_html(StringIO((reported.out / "reports" / "index.html").read_text()))
+    shown = pd.concat([t for t in tables if {"feature", "target", "slope", "r2"} <= set(t.columns)])
+    assert len(shown) == len(stored)
+    key = ["analysis", "run", "wheel", "feature", "target", "method"]
+    merged = stored.merge(shown, on=key, suffixes=("", "_html"))
+    assert len(merged) == len(stored)
+    for column in ("slope", "intercept", "rmse", "r2", "n"):
+        a, b = merged[column].to_numpy(float), merged[f"{column}_html"].to_numpy(float)
+        both = ~(pd.isna(a) | pd.isna(b))
+        assert (pd.isna(a) == pd.isna(b)).all(), column
+        assert abs(a[both] - b[both]).max() <= 1e-6 * (abs(a[both]).max() + 1), column
