@@ -166,18 +166,21 @@ def staging_folder(ingested_dir: Path, run_id: str) -> Path:
     return staging
 
 
-def publish_run(staging: Path, ingested_dir: Path, run_id: str) -> Path:
-    """Swap the staging folder into ``run=<run_id>`` (the old one, if any, is removed after)."""
-    final = ingested_dir / f"run={run_id}"
-    old = ingested_dir / f".old-run={run_id}-{os.getpid()}"
+def swap_in(staging: Path, final: Path) -> Path:
+    """Replace the folder ``final`` by the complete folder ``staging`` (renames on one file
+    system); the old folder is removed after, and left-overs of an interrupted swap with it."""
+    old = final.with_name(f".old-{final.name}-{os.getpid()}")
     if final.exists():
         final.rename(old)
     staging.rename(final)
-    if old.exists():
-        shutil.rmtree(old)
-    for stale in ingested_dir.glob(f".old-run={run_id}-*"):
+    for stale in final.parent.glob(f".old-{final.name}-*"):
         shutil.rmtree(stale, ignore_errors=True)
     return final
+
+
+def publish_run(staging: Path, ingested_dir: Path, run_id: str) -> Path:
+    """Swap the staging folder into ``run=<run_id>``."""
+    return swap_in(staging, ingested_dir / f"run={run_id}")
 
 
 def write_batches(

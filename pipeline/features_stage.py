@@ -18,6 +18,7 @@ import pyarrow.parquet as pq
 
 from features import modes, sampling, snr
 from features.tables import UNITS, FeatureParams, WheelArrays, revolution_table
+from ingest.writer import swap_in
 from pipeline.config import CampaignConfig, ConfigError, load_config
 from pipeline.errors import UsageError
 from pipeline.roles_io import (
@@ -292,13 +293,7 @@ def _publish(out: Path, run_id: str, tables: dict[str, dict[str, pa.Table]]) -> 
             folder = staging / f"wheel={wheel}"
             folder.mkdir(parents=True)
             pq.write_table(table, folder / "part-0.parquet", **PARQUET)
-        final = root / f"run={run_id}"
-        old = root / f".old-run={run_id}-{os.getpid()}"
-        if final.exists():
-            final.rename(old)
-        staging.rename(final)
-        if old.exists():
-            shutil.rmtree(old)
+        swap_in(staging, root / f"run={run_id}")
 
 
 def features_for_run(out: Path, run_id: str, config: CampaignConfig, noise_run: str | None) -> RunFeatures:

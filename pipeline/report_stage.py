@@ -16,6 +16,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ingest.writer import swap_in
 from pipeline.errors import UsageError
 from pipeline.report_inputs import ReportInputs, load_report_inputs
 from pipeline.roles_io import load_roles, load_wheel
@@ -77,13 +78,7 @@ def _write_reports(out: Path, files: dict[str, bytes]) -> Path:
         path = staging / name
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(data)
-    old = out / f".reports-old-{os.getpid()}"
-    if final.exists():
-        final.rename(old)
-    staging.rename(final)
-    if old.exists():
-        shutil.rmtree(old)
-    return final
+    return swap_in(staging, final)
 
 
 def _parquet_bytes(table: pa.Table) -> bytes:
