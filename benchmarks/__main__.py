@@ -1,6 +1,6 @@
 """``make bench``: run every benchmark and print its figures (ratios against baselines run here)."""
 
-from benchmarks import bench_can, bench_dbc, bench_generator, bench_ingest_memory, bench_tdms
+from benchmarks import bench_can, bench_dbc, bench_features, bench_generator, bench_ingest_memory, bench_tdms
 
 if __name__ == "__main__":
     bench_generator.main()
@@ -8,3 +8,4 @@ if __name__ == "__main__":
     bench_can.main()
     bench_tdms.main()
     bench_ingest_memory.main()
+    bench_features.main()
