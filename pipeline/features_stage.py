@@ -31,7 +31,6 @@ from pipeline.roles_io import (
     load_wheel_schema,
 )
 
-WHEELS = ("FL", "FR", "RL", "RR")
 TABLES = ("revolutions", "modes", "quality")
 PARQUET = {"compression": "zstd", "compression_level": 1}
 AXES = {"radial": "acc_radial", "circ": "acc_circ", "lat": "acc_lat"}

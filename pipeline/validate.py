@@ -11,6 +11,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from pipeline.config import load_config
+from pipeline.report_inputs import match_revolutions
 
 FX_THRESHOLD_N = 500.0
 MIN_SPEED_M_S = 3.0
@@ -84,13 +85,13 @@ def validate_wheel(out: Path, logdir: Path, run: str, wheel: str) -> WheelValida
         return WheelValidation(
             run, wheel, fs, len(truth), 0, len(feats), *([float("nan")] * 5), 0, *([float("nan")] * 3)
         )
-    starts = feats.t_start_ns.to_numpy()
-    nearest = np.clip(np.searchsorted(starts, truth.t_start_ns.to_numpy()), 1, len(starts) - 1)
-    left, right = starts[nearest - 1], starts[nearest]
-    pick = np.where(np.abs(truth.t_start_ns - left) <= np.abs(truth.t_start_ns - right), nearest - 1, nearest)
-    period = (truth.t_end_ns - truth.t_start_ns).to_numpy()
-    err_start = np.abs(starts[pick] - truth.t_start_ns.to_numpy())
-    matched = err_start < 0.25 * period
+    # each true revolution -> the feature revolution starting nearest to it (within a quarter turn)
+    pick = match_revolutions(
+        truth.t_start_ns.to_numpy(),
+        (truth.t_end_ns - truth.t_start_ns).to_numpy(),
+        feats.t_start_ns.to_numpy(),
+    )
+    matched = pick >= 0
     f = feats.iloc[pick[matched]].reset_index(drop=True)
     t = truth[matched].reset_index(drop=True)
     boundary = np.maximum(np.abs(f.t_start_ns - t.t_start_ns), np.abs(f.t_end_ns - t.t_end_ns)) / sample_ns
