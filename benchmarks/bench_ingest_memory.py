@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import resource
 import subprocess
 import sys
 import tempfile
@@ -42,14 +41,20 @@ def main(total_bytes: float = 2.0e9) -> None:
         size = (run / "daq.tdms").stat().st_size
         written = time.perf_counter() - started
         started = time.perf_counter()
+        # the child reports its own peak (RUSAGE_CHILDREN would include earlier benchmarks' children)
+        script = (
+            "import resource, sys; from pipeline.cli import main; code = main(sys.argv[1:]);"
+            " print('MAXRSS_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(code)"
+        )
         result = subprocess.run(
-            [sys.executable, "-m", "pipeline", "ingest", str(run.parent), "--out", str(Path(tmp) / "out")],
+            [sys.executable, "-c", script, "ingest", str(run.parent), "--out", str(Path(tmp) / "out")],
             capture_output=True,
             text=True,
             check=False,
         )
         elapsed = time.perf_counter() - started
-        peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        reported = [line.split()[1] for line in result.stdout.splitlines() if line.startswith("MAXRSS_KB")]
+        peak_mb = int(reported[0]) / 1024 if reported else float("nan")
         status = (
             "ok" if result.returncode == 0 else f"exit {result.returncode}: {result.stderr.strip()[:300]}"
         )
