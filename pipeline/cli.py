@@ -238,6 +238,37 @@ def _view(args: argparse.Namespace) -> int:
     return subprocess.call(command, env=rerun_env())
 
 
+def _run(args: argparse.Namespace) -> int:
+    from pipeline.run_stage import run_campaign
+
+    if args.scheduler or (args.workers is not None and args.workers > 1):
+        raise UsageError(
+            "parallel execution (--workers > 1, --scheduler) is not implemented yet; runs are serial"
+        )
+    if not args.logdir.is_dir():
+        raise UsageError(f"log folder {args.logdir} does not exist")
+    summary = run_campaign(args.logdir, args.out, args.config)
+    for item in summary.stages:
+        line = f"  {item.run:<26} {item.stage:<9} {item.action:<8} {item.reason}"
+        if item.action == "failed":
+            print(f"tirepipe: error: {item.run} {item.stage}: {item.error}", file=sys.stderr)
+        print(line + (f" ({item.seconds:.1f} s)" if item.action == "ran" else ""))
+    state = "did work" if summary.did_work else "nothing to do: every stage is up to date"
+    print(f"run of {args.logdir} into {args.out}: {state} ({summary.seconds:.2f} s)")
+    return 1 if summary.failed else 0
+
+
+def _status(args: argparse.Namespace) -> int:
+    from pipeline.run_stage import status
+
+    if not args.out.is_dir():
+        raise UsageError(f"{args.out} does not exist")
+    rows = status(args.out)
+    for row in rows:
+        print(f"  {row.run:<26} {row.stage:<9} {row.state}")
+    return 1 if any(r.state.startswith("failed") for r in rows) else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tirepipe`` console script; returns the exit code."""
     try:
@@ -254,6 +285,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _report(args)
         if args.command == "view":
             return _view(args)
+        if args.command == "run":
+            return _run(args)
+        if args.command == "status":
+            return _status(args)
         raise NotImplementedStage(args.command)
     except PipelineError as exc:
         print(f"tirepipe: error: {exc}", file=sys.stderr)

@@ -19,7 +19,4 @@ class NotImplementedStage(UsageError):
     """A command whose stage is not part of this version yet (exit code 2)."""
 
     def __init__(self, command: str) -> None:
-        super().__init__(
-            f"'tirepipe {command}' is not implemented yet in this version; "
-            "only 'tirepipe generate', 'ingest', 'features', 'validate', 'report' and 'view' are available"
-        )
+        super().__init__(f"'tirepipe {command}' is not implemented yet in this version")
