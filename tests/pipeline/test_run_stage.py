@@ -19,7 +19,7 @@ BROKEN_RUN = "sine_med_30mph"
 
 @pytest.fixture(scope="module")
 def versions():
-    """The code versions, computed once: other engineers edit the tree while the tests run."""
+    """The code versions, computed once: editing the tree while the tests run is not a code change."""
     return run_stage.stage_code_versions()
 
 
