@@ -73,7 +73,17 @@ def match_revolutions(
     return np.where(close, order[nearest], -1)
 
 
-def _truth_targets(revs: pd.DataFrame, logdir: Path | None) -> tuple[pd.DataFrame, bool]:
+def truth_time_shift_ns(features: pq.ParquetFile, logdir: Path, run: str) -> int:
+    """What to subtract from the truth's times to put them on the features' clock: 0 on the Unix
+    clock; the run's first DAQ sample when the features count from it (``time_reference`` relative)."""
+    meta = features.schema_arrow.metadata or {}
+    if meta.get(b"time_reference") != b"relative":
+        return 0
+    signals = pq.read_table(logdir / run / "truth" / "signals.parquet", columns=["time_ns"])
+    return int(signals.column(0)[0].as_py())
+
+
+def _truth_targets(revs: pd.DataFrame, out: Path, logdir: Path | None) -> tuple[pd.DataFrame, bool]:
     for column in TRUTH_COLUMNS.values():
         revs[column] = np.nan
     if logdir is None:
@@ -85,10 +95,8 @@ def _truth_targets(revs: pd.DataFrame, logdir: Path | None) -> tuple[pd.DataFram
             continue
         truth = pq.read_table(truth_path).to_pandas()
         truth = truth[truth.wheel == wheel]
-        shift = 0
-        if group.t_start_ns.iloc[0] < 10**17:  # features on the run clock (time since the first sample)
-            signals = pq.read_table(logdir / run / "truth" / "signals.parquet", columns=["time_ns"])
-            shift = int(signals.column(0)[0].as_py())
+        features = out / "features" / "revolutions" / f"run={run}" / f"wheel={wheel}" / "part-0.parquet"
+        shift = truth_time_shift_ns(pq.ParquetFile(features), logdir, run) if features.is_file() else 0
         index = match_revolutions(
             group.t_start_ns.to_numpy(),
             (group.t_end_ns - group.t_start_ns).to_numpy(),
@@ -136,7 +144,7 @@ def load_report_inputs(out: Path) -> ReportInputs:
     reference = "none"
     if not revs.empty:
         revs["t_centre_ns"] = (revs.t_start_ns + revs.t_end_ns) // 2
-        revs, has_truth = _truth_targets(revs, _logdir(out))
+        revs, has_truth = _truth_targets(revs, out, _logdir(out))
         revs = _vehicle_targets(revs, out)
         reference = "ground truth of the generated campaign" if has_truth else "logged vehicle signals"
         maneuver = {r.run_id: r.maneuver for r in config.runs.values()}

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-ROLES_PREFIX = "roles."
+from ingest.calibration import ROLES_PREFIX
+
 TIRE_AXES = ("acc_radial", "acc_circ", "acc_lat")
 
 

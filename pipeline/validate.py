@@ -11,7 +11,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from pipeline.config import load_config
-from pipeline.report_inputs import match_revolutions
+from pipeline.report_inputs import match_revolutions, truth_time_shift_ns
 
 FX_THRESHOLD_N = 500.0
 MIN_SPEED_M_S = 3.0
@@ -57,22 +57,13 @@ def _r2(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.corrcoef(x[ok], y[ok])[0, 1] ** 2)
 
 
-def _time_shift_ns(features: pq.ParquetFile, logdir: Path, run: str) -> int:
-    """0 when the features are on the Unix clock; the first DAQ sample's time when relative."""
-    meta = features.schema_arrow.metadata or {}
-    if meta.get(b"time_reference") != b"relative":
-        return 0
-    signals = pq.read_table(logdir / run / "truth" / "signals.parquet", columns=["time_ns"])
-    return int(signals.column(0)[0].as_py())
-
-
 def validate_wheel(out: Path, logdir: Path, run: str, wheel: str) -> WheelValidation | None:
     feature_path = out / "features" / "revolutions" / f"run={run}" / f"wheel={wheel}" / "part-0.parquet"
     truth_path = logdir / run / "truth" / "revolutions.parquet"
     if not feature_path.is_file() or not truth_path.is_file():
         return None
     parquet = pq.ParquetFile(feature_path)
-    shift = _time_shift_ns(parquet, logdir, run)
+    shift = truth_time_shift_ns(parquet, logdir, run)
     feats = parquet.read().to_pandas()
     truth = pq.read_table(truth_path).to_pandas()
     truth = truth[truth.wheel == wheel].reset_index(drop=True)
