@@ -1,6 +1,14 @@
 """``make bench``: run every benchmark and print its figures (ratios against baselines run here)."""
 
-from benchmarks import bench_can, bench_dbc, bench_features, bench_generator, bench_ingest_memory, bench_tdms
+from benchmarks import (
+    bench_can,
+    bench_dbc,
+    bench_features,
+    bench_generator,
+    bench_ingest_memory,
+    bench_pipeline,
+    bench_tdms,
+)
 
 if __name__ == "__main__":
     bench_generator.main()
@@ -9,3 +17,4 @@ if __name__ == "__main__":
     bench_tdms.main()
     bench_ingest_memory.main()
     bench_features.main()
+    bench_pipeline.main()

@@ -191,8 +191,10 @@ def remove_mains(
     basis = np.concatenate([np.ones((length, 1)), trend, np.cos(arg), np.sin(arg)], axis=1)  # (L, p)
     p = basis.shape[1]
     w = use.reshape(n_block, length)
-    normal = (w @ (basis[:, :, None] * basis[:, None, :]).reshape(length, p * p)).reshape(n_block, p, p)
-    rhs = (w * xp.reshape(n_block, length)) @ basis  # (b, p)
+    # einsum, not BLAS: its sums do not depend on how many threads BLAS runs, so the features are
+    # the same bits on a laptop and on a one-thread Dask worker
+    normal = np.einsum("bl,li,lj->bij", w, basis, basis)
+    rhs = np.einsum("bl,li->bi", w * xp.reshape(n_block, length), basis)
     enough = w.sum(axis=1) >= 4 * p
     safe = np.where(enough[:, None, None], normal, np.eye(p))
     fit = enough & (np.linalg.cond(safe) < 1e8)
@@ -200,7 +202,7 @@ def remove_mains(
     if fit.any():
         coef[fit] = np.linalg.solve(normal[fit], rhs[fit][..., None])[..., 0]
     coef[:, :2] = 0.0  # keep the offset and the trend: only the hum goes
-    hum = (coef @ basis.T).ravel()[:n]
+    hum = np.einsum("bi,li->bl", coef, basis).ravel()[:n]
     return x - hum
 
 

@@ -13,7 +13,9 @@ from pathlib import Path
 
 from datasets.errors import DatasetError
 from pipeline import __version__
-from pipeline.errors import NotImplementedStage, PipelineError, UsageError
+from pipeline.errors import PipelineError, UsageError
+from pipeline.lock import out_lock
+from pipeline.manifest import STAGES
 
 
 class _Parser(argparse.ArgumentParser):
@@ -50,8 +52,10 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("logdir", type=Path)
     run.add_argument("--out", type=Path, required=True)
     run.add_argument("--config", type=Path)
-    run.add_argument("--workers", type=int)
-    run.add_argument("--scheduler")
+    run.add_argument(
+        "--until", choices=STAGES, default=STAGES[-1], help="last stage to bring up to date (default: report)"
+    )
+    _parallel_options(run)
 
     validate = sub.add_parser("validate", help="compare features with a generated campaign's truth")
     validate.add_argument("out", type=Path)
@@ -63,10 +67,24 @@ def _build_parser() -> argparse.ArgumentParser:
 
     reprocess = sub.add_parser("reprocess", help="reprocess stale runs or force a stage")
     reprocess.add_argument("out", type=Path)
-    reprocess.add_argument("--since")
-    reprocess.add_argument("--stage")
-    reprocess.add_argument("--all", action="store_true")
+    reprocess.add_argument(
+        "--since", help="only runs with a log file modified since: 2026-12-01, 2026-12-01T18:00, 36h, 7d"
+    )
+    reprocess.add_argument(
+        "--stage", choices=STAGES, help="start at this stage (earlier ones left as they are)"
+    )
+    reprocess.add_argument("--all", action="store_true", help="redo the selected stages even when up to date")
+    _parallel_options(reprocess)
     return parser
+
+
+def _parallel_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--workers", type=int, help="worker processes on this machine (default: one per core; 1: serial)"
+    )
+    parser.add_argument(
+        "--scheduler", help="address of a running Dask scheduler (tcp://host:8786) whose workers see OUT"
+    )
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -103,7 +121,8 @@ def _ingest(args: argparse.Namespace) -> int:
     if not args.logdir.is_dir():
         raise UsageError(f"log folder {args.logdir} does not exist")
     started = time.perf_counter()
-    outcomes = ingest_campaign(args.logdir, args.out, args.config)
+    with out_lock(args.out, "tirepipe ingest"):
+        outcomes = ingest_campaign(args.logdir, args.out, args.config)
     failed = config_errors = 0
     for outcome in outcomes:
         sources = outcome.ingest.sources
@@ -145,7 +164,8 @@ def _features(args: argparse.Namespace) -> int:
     from pipeline.features_stage import compute_features
 
     started = time.perf_counter()
-    results = compute_features(args.out)
+    with out_lock(args.out, "tirepipe features"):
+        results = compute_features(args.out)
     errors = 0
     for result in results:
         parts = [
@@ -204,7 +224,8 @@ def _report(args: argparse.Namespace) -> int:
     from pipeline.report_stage import build_all
 
     started = time.perf_counter()
-    outcome = build_all(args.out)
+    with out_lock(args.out, "tirepipe report"):
+        outcome = build_all(args.out)
     for note in outcome.notes:
         print(f"  {note}")
     for path in outcome.recordings:
@@ -238,24 +259,50 @@ def _view(args: argparse.Namespace) -> int:
     return subprocess.call(command, env=rerun_env())
 
 
-def _run(args: argparse.Namespace) -> int:
-    from pipeline.run_stage import run_campaign
+def _print_summary(summary, what: str) -> int:
+    for item in summary.failed:
+        print(f"tirepipe: error: {item.run} {item.stage}: {item.error}", file=sys.stderr)
+    counts: dict[str, dict[str, int]] = {}
+    for item in summary.stages:
+        kind = item.action if item.action != "skipped" else item.reason.split(":")[0].split(" (")[0]
+        counts.setdefault(item.stage, {}).setdefault(kind, 0)
+        counts[item.stage][kind] += 1
+    for stage, kinds in counts.items():
+        print(f"  {stage:<9} " + ", ".join(f"{n} {kind}" for kind, n in kinds.items()))
+    state = "did work" if summary.did_work else "nothing to do: every stage is up to date"
+    print(f"{what}: {state} ({summary.seconds:.2f} s)")
+    return 1 if summary.failed else 0
 
-    if args.scheduler or (args.workers is not None and args.workers > 1):
-        raise UsageError(
-            "parallel execution (--workers > 1, --scheduler) is not implemented yet; runs are serial"
-        )
+
+def _run(args: argparse.Namespace) -> int:
+    from pipeline.executors import open_executor
+    from pipeline.progress import Progress
+    from pipeline.run_stage import Selection, run_campaign
+
     if not args.logdir.is_dir():
         raise UsageError(f"log folder {args.logdir} does not exist")
-    summary = run_campaign(args.logdir, args.out, args.config)
-    for item in summary.stages:
-        line = f"  {item.run:<26} {item.stage:<9} {item.action:<8} {item.reason}"
-        if item.action == "failed":
-            print(f"tirepipe: error: {item.run} {item.stage}: {item.error}", file=sys.stderr)
-        print(line + (f" ({item.seconds:.1f} s)" if item.action == "ran" else ""))
-    state = "did work" if summary.did_work else "nothing to do: every stage is up to date"
-    print(f"run of {args.logdir} into {args.out}: {state} ({summary.seconds:.2f} s)")
-    return 1 if summary.failed else 0
+    selection = Selection(stages=STAGES[: STAGES.index(args.until) + 1])
+    with open_executor(args.workers, args.scheduler) as executor:
+        summary = run_campaign(
+            args.logdir, args.out, args.config, executor=executor, selection=selection, progress=Progress()
+        )
+    return _print_summary(summary, f"run of {args.logdir} into {args.out}")
+
+
+def _reprocess(args: argparse.Namespace) -> int:
+    from pipeline.executors import open_executor
+    from pipeline.progress import Progress
+    from pipeline.reprocess import reprocess_plan
+    from pipeline.run_stage import run_campaign
+
+    logdir, config, selection = reprocess_plan(args.out, args.since, args.stage, args.all)
+    if selection.runs is not None:
+        print(f"{len(selection.runs)} runs with logs modified since {args.since}")
+    with open_executor(args.workers, args.scheduler) as executor:
+        summary = run_campaign(
+            logdir, args.out, config, executor=executor, selection=selection, progress=Progress()
+        )
+    return _print_summary(summary, f"reprocess of {args.out} (logs {logdir})")
 
 
 def _status(args: argparse.Namespace) -> int:
@@ -264,6 +311,8 @@ def _status(args: argparse.Namespace) -> int:
     if not args.out.is_dir():
         raise UsageError(f"{args.out} does not exist")
     rows = status(args.out)
+    if not rows:
+        print(f"{args.out}: no manifest yet (nothing was run with 'tirepipe run')")
     for row in rows:
         print(f"  {row.run:<26} {row.stage:<9} {row.state}")
     return 1 if any(r.state.startswith("failed") for r in rows) else 0
@@ -289,7 +338,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args)
         if args.command == "status":
             return _status(args)
-        raise NotImplementedStage(args.command)
+        if args.command == "reprocess":
+            return _reprocess(args)
+        raise UsageError(f"unknown command {args.command}")
     except PipelineError as exc:
         print(f"tirepipe: error: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -13,10 +13,3 @@ class UsageError(PipelineError):
     """Bad command-line usage or bad configuration (exit code 2)."""
 
     exit_code = 2
-
-
-class NotImplementedStage(UsageError):
-    """A command whose stage is not part of this version yet (exit code 2)."""
-
-    def __init__(self, command: str) -> None:
-        super().__init__(f"'tirepipe {command}' is not implemented yet in this version")

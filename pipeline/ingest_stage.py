@@ -62,10 +62,12 @@ def keep_config(config: CampaignConfig, out: Path) -> None:
     os.replace(tmp, out / CONFIG_FILE)
 
 
-def keep_sources(logdir: Path, out: Path) -> None:
-    """Record where the logs are (``OUT/sources.json``): reports look there for reference forces."""
+def keep_sources(logdir: Path, out: Path, config_path: Path | None = None) -> None:
+    """Record where the logs and the ``--config`` file are (``OUT/sources.json``): reports look
+    there for reference forces, ``tirepipe reprocess`` for the campaign to bring up to date."""
     tmp = out / f".{SOURCES_FILE}.tmp"
-    tmp.write_text(json.dumps({"logdir": str(logdir.resolve())}, indent=2) + "\n")
+    config = str(Path(config_path).resolve()) if config_path is not None else None
+    tmp.write_text(json.dumps({"logdir": str(logdir.resolve()), "config": config}, indent=2) + "\n")
     os.replace(tmp, out / SOURCES_FILE)
 
 
@@ -74,5 +76,5 @@ def ingest_campaign(logdir: Path, out: Path, config_path: Path | None = None) ->
     config = campaign_config(logdir, config_path)
     out.mkdir(parents=True, exist_ok=True)
     keep_config(config, out)
-    keep_sources(logdir, out)
+    keep_sources(logdir, out, config_path)
     return [ingest_one_run(run_dir, out, config) for run_dir in run_folders(logdir)]

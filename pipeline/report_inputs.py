@@ -8,6 +8,7 @@ the logged vehicle signals (IMU accelerations, speed, steering) at each revoluti
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,12 +37,13 @@ TRUTH_COLUMNS = {
 }
 
 
-def _table(out: Path, name: str) -> pd.DataFrame:
+def _table(out: Path, name: str, runs: Sequence[str] | None = None) -> pd.DataFrame:
     root = out / "features" / name
     if not root.is_dir() or not any(root.glob("run=*")):
         return pd.DataFrame()
-    table = ds.dataset(root, format="parquet", partitioning="hive").to_table()
-    frame = table.to_pandas()
+    dataset = ds.dataset(root, format="parquet", partitioning=ds.partitioning(flavor="hive"))
+    wanted = None if runs is None else ds.field("run").isin(list(runs))
+    frame = dataset.to_table(filter=wanted).to_pandas()
     for column in ("run", "wheel"):
         frame[column] = frame[column].astype(str)
     return frame
@@ -126,11 +128,15 @@ def _vehicle_targets(revs: pd.DataFrame, out: Path) -> pd.DataFrame:
     return revs
 
 
-def load_report_inputs(out: Path) -> ReportInputs:
-    """The features of ``out`` joined with their targets, plus the run conditions."""
+def load_report_inputs(out: Path, runs: Sequence[str] | None = None) -> ReportInputs:
+    """The features of ``out`` joined with their targets, plus the run conditions.
+
+    ``runs``: only these runs' features (a run's page and recording need nothing else); the
+    conditions of every configured run are kept.
+    """
     config = load_config(out / "campaign.toml", required=False)
-    revs = _table(out, "revolutions")
-    runs = pd.DataFrame(
+    revs = _table(out, "revolutions", runs)
+    conditions = pd.DataFrame(
         [
             {
                 "run": r.run_id,
@@ -153,4 +159,6 @@ def load_report_inputs(out: Path) -> ReportInputs:
             config.run(run).pressure_kpa.get(wheel, np.nan)
             for run, wheel in zip(revs.run, revs.wheel, strict=True)
         ]
-    return ReportInputs(revs, _table(out, "modes"), _table(out, "quality"), runs, config, reference)
+    return ReportInputs(
+        revs, _table(out, "modes", runs), _table(out, "quality", runs), conditions, config, reference
+    )

@@ -9,27 +9,32 @@ go on. Serial execution.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 import tomllib
 from collections.abc import Mapping
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ingest.registry import run_entries
 from pipeline import manifest as mf
+from pipeline import versions
 from pipeline.config import CampaignConfig
-from pipeline.ingest_stage import CONFIG_FILE, campaign_config, keep_config, keep_sources, run_folders
+from pipeline.executors import SerialExecutor
+from pipeline.ingest_stage import (
+    CONFIG_FILE,
+    SOURCES_FILE,
+    campaign_config,
+    keep_config,
+    keep_sources,
+    run_folders,
+)
+from pipeline.lock import out_lock
+from pipeline.progress import Progress, Silent
+from pipeline.report_stage import STAGING_PREFIX
+from pipeline.tasks import TaskOutcome, features_task, ingest_task
 
-ROOT = Path(__file__).resolve().parent.parent
-PIPELINE = ROOT / "pipeline"
-CODE = {
-    "ingest": ([ROOT / "ingest"], [PIPELINE / "ingest_stage.py", PIPELINE / "config.py"]),
-    "features": ([ROOT / "features"], [PIPELINE / "features_stage.py", PIPELINE / "roles_io.py"]),
-    "report": (
-        [ROOT / "reports"],
-        [PIPELINE / "report_stage.py", PIPELINE / "report_inputs.py", PIPELINE / "recording_inputs.py"],
-    ),
-}
 FEATURE_TABLES = ("features", "wheels", "daq", "channels")
 
 
@@ -67,11 +72,6 @@ class StatusRow:
     state: str  # "up to date", "stale (why)", "failed (error)"
 
 
-def stage_code_versions() -> dict[str, str]:
-    """The code version of each stage: a hash of its packages' and modules' source files."""
-    return {stage: mf.code_version(folders, files) for stage, (folders, files) in CODE.items()}
-
-
 @dataclass(frozen=True)
 class _Campaign:
     logdir: Path
@@ -85,7 +85,7 @@ def _load(logdir: Path, config_path: Path | None) -> _Campaign:
     config = campaign_config(logdir, config_path)
     raw = config.source.read_bytes() if config.source is not None else b""
     document = tomllib.loads(raw.decode()) if raw else {}
-    return _Campaign(logdir, config, document, mf.text_hash(raw), stage_code_versions())
+    return _Campaign(logdir, config, document, mf.text_hash(raw), versions.stage_code_versions())
 
 
 def _noise_run(campaign: _Campaign, runs: list[str]) -> str | None:
@@ -141,42 +141,6 @@ def _report_outputs(out: Path) -> dict[str, Path]:
     return files
 
 
-def _execute(
-    manifest: mf.Manifest,
-    run: str,
-    stage: str,
-    fingerprint: mf.Fingerprint,
-    reason: str,
-    work,
-    outputs,
-) -> StageResult:
-    """Run ``work()`` (which returns an error text, empty when all went well) and record it."""
-    wall, started = time.time(), time.perf_counter()
-    try:
-        error = work()
-    except Exception as exc:  # a failing run is quarantined, the others go on
-        error = f"{type(exc).__name__}: {exc}"
-    seconds = time.perf_counter() - started
-    try:
-        states = mf.file_states(outputs())
-    except OSError:
-        states = {}
-    status = "failed" if error else "ok"
-    manifest.record(run, stage, fingerprint, states, status, error, wall, time.time(), seconds)
-    return StageResult(run, stage, "failed" if error else "ran", reason, error, seconds)
-
-
-def _skipped(
-    manifest: mf.Manifest, run: str, stage: str, fingerprint: mf.Fingerprint | None = None
-) -> StageResult:
-    if fingerprint is not None:
-        manifest.refresh_inputs(run, stage, fingerprint)
-    row = manifest.row(run, stage)
-    if row is not None and row.status == "failed":
-        return StageResult(run, stage, "skipped", "quarantined: failed before, inputs unchanged", row.error)
-    return StageResult(run, stage, "skipped", "up to date")
-
-
 def _ingest_fingerprint(manifest: mf.Manifest, campaign: _Campaign, run_dir: Path) -> mf.Fingerprint:
     return manifest.fingerprint(
         run_dir.name,
@@ -214,90 +178,265 @@ def _report_fingerprint(manifest: mf.Manifest, campaign: _Campaign, runs: list[s
     return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
 
 
-def _ingest_work(run_dir: Path, out: Path, config: CampaignConfig):
-    def work() -> str:
-        from pipeline.ingest_stage import ingest_one_run
+@dataclass(frozen=True)
+class Selection:
+    """What a call may do: the stages it runs (the others are left as they are), the stages it runs
+    even when up to date, and the runs it looks at (None: all; the report always covers all)."""
 
-        outcome = ingest_one_run(run_dir, out, config)
-        errors = [s.error or f"{s.relative_name} failed" for s in outcome.ingest.failures]
-        errors += [f"configuration: {e.reason}" for e in outcome.roles.errors]
-        return "; ".join(errors)
+    stages: tuple[str, ...] = mf.STAGES
+    force: frozenset[str] = frozenset()
+    runs: frozenset[str] | None = None
 
-    return work
-
-
-def _features_work(out: Path, run: str, config: CampaignConfig, noise: str | None):
-    def work() -> str:
-        from pipeline.features_stage import features_for_run
-
-        return "; ".join(features_for_run(out, run, config, noise).errors)
-
-    return work
+    def reason(self, stage: str, why: str | None) -> str | None:
+        if stage in self.force:
+            return "forced" + (f" ({why})" if why else "")
+        return why
 
 
-def _report_work(out: Path):
-    def work() -> str:
-        from pipeline.report_stage import build_all
+@dataclass
+class _Pending:
+    run: str
+    stage: str
+    fingerprint: mf.Fingerprint
+    reason: str
+    started_at: float
+    order: int
 
-        build_all(out)
-        return ""
 
-    return work
+class _Runner:
+    """Submits the stages of every run to an executor as their inputs become ready and records each
+    result in the manifest as it comes back (the client alone writes the manifest)."""
+
+    def __init__(
+        self,
+        manifest: mf.Manifest,
+        campaign: _Campaign,
+        executor: Executor,
+        selection: Selection,
+        progress: Progress,
+        runs: list[str],
+    ) -> None:
+        self.manifest, self.campaign, self.executor = manifest, campaign, executor
+        self.selection, self.progress, self.runs = selection, progress, runs
+        self.out = manifest.out
+        self.noise = _noise_run(campaign, runs)
+        self.remote = not isinstance(executor, SerialExecutor)
+        self.pending: dict[Future, _Pending] = {}
+        self.settled: dict[str, str | None] = {}  # run -> why its ingest is stale (None: it is not)
+        self.features_seen: set[str] = set()
+        self.wanted: set[str] = set()
+        self.results: list[StageResult] = []
+
+    def _expected(self, stage: str) -> str | None:
+        return self.campaign.versions[stage] if self.remote else None
+
+    def _add(self, result: StageResult) -> None:
+        self.results.append(result)
+        what = result.action if result.action != "skipped" else result.reason
+        if result.action == "ran":
+            what = f"ran ({result.reason}) {result.seconds:.1f} s"
+        elif result.action == "failed":
+            what = f"FAILED: {result.error}"
+        self.progress.done(result.stage, result.run, what)
+
+    def _submit(self, run: str, stage: str, fingerprint: mf.Fingerprint, reason: str, fn, *args) -> None:
+        future = self.executor.submit(fn, *args, self._expected(stage))
+        self.pending[future] = _Pending(run, stage, fingerprint, reason, time.time(), len(self.pending))
+
+    def ingest(self, run_dir: Path) -> None:
+        run = run_dir.name
+        fingerprint = _ingest_fingerprint(self.manifest, self.campaign, run_dir)
+        why = self.manifest.needs(run, "ingest", fingerprint)
+        if "ingest" not in self.selection.stages:
+            self.settled[run] = why
+            note = f"not selected, stale: {why}" if why else "not selected"
+            self._add(StageResult(run, "ingest", "skipped", note))
+            return
+        reason = self.selection.reason("ingest", why)
+        if reason:
+            config = self.campaign.config
+            self._submit(run, "ingest", fingerprint, reason, ingest_task, run_dir, self.out, config)
+        else:
+            self._add(_skipped(self.manifest, run, "ingest", fingerprint))
+            self.settled[run] = None
+
+    def _noise_ready(self) -> bool:
+        return self.noise is None or self.noise in self.settled or self.noise not in self.wanted
+
+    def start_ready_features(self) -> None:
+        if not self._noise_ready():
+            return
+        for run in [r for r in self.settled if r not in self.features_seen]:
+            self.features_seen.add(run)
+            self.features(run)
+
+    def features(self, run: str) -> None:
+        row = self.manifest.row(run, "ingest")
+        stale = self.settled[run]
+        if row is None or row.status != "ok" or stale:
+            why = f"ingest stale ({stale})" if stale else "ingest failed" if row else "not ingested"
+            self._add(StageResult(run, "features", "skipped", why))
+            return
+        if "features" not in self.selection.stages:
+            self._add(StageResult(run, "features", "skipped", "not selected"))
+            return
+        fingerprint = _features_fingerprint(self.manifest, self.campaign, run, self.noise)
+        reason = self.selection.reason("features", self.manifest.needs(run, "features", fingerprint))
+        if reason:
+            args = (self.out, run, self.campaign.config, self.noise)
+            self._submit(run, "features", fingerprint, reason, features_task, *args)
+        else:
+            self._add(_skipped(self.manifest, run, "features", fingerprint))
+
+    def finish(self, future: Future) -> None:
+        item = self.pending.pop(future)
+        try:
+            outcome: TaskOutcome = future.result()
+        except Exception as exc:  # the worker died or refused the task (other code)
+            outcome = TaskOutcome(f"{type(exc).__name__}: {exc}", 0.0, "")
+        outputs = _run_outputs if item.stage == "ingest" else _features_outputs
+        try:
+            states = mf.file_states(outputs(self.out, item.run))
+        except OSError:
+            states = {}
+        status_ = "failed" if outcome.error else "ok"
+        self.manifest.record(
+            item.run,
+            item.stage,
+            item.fingerprint,
+            states,
+            status_,
+            outcome.error,
+            item.started_at,
+            time.time(),
+            outcome.seconds,
+        )
+        action = "failed" if outcome.error else "ran"
+        self._add(StageResult(item.run, item.stage, action, item.reason, outcome.error, outcome.seconds))
+        if item.stage == "ingest":
+            self.settled[item.run] = None
+
+    def run(self, folders: list[Path]) -> None:
+        self.wanted = {d.name for d in folders}
+        self.progress.add("ingest", len(folders))
+        self.progress.add("features", len(folders))
+        for run_dir in folders:
+            self.ingest(run_dir)
+        self.start_ready_features()
+        while self.pending:
+            done, _ = wait(list(self.pending), return_when=FIRST_COMPLETED)
+            for future in sorted(done, key=lambda f: self.pending[f].order):
+                self.finish(future)
+            self.start_ready_features()
+        self.report()
+
+    def report(self) -> None:
+        self.progress.add("report", 1)
+        if "report" not in self.selection.stages:
+            self._add(StageResult(mf.CAMPAIGN, "report", "skipped", "not selected"))
+            return
+        if not _features_outputs_any(self.out):
+            self._add(StageResult(mf.CAMPAIGN, "report", "skipped", "no features"))
+            return
+        fingerprint = _report_fingerprint(self.manifest, self.campaign, self.runs)
+        why = self.manifest.needs(mf.CAMPAIGN, "report", fingerprint)
+        if not why and not (self.out / "reports" / "index.html").is_file():
+            why = "output missing: reports/index.html"
+        reason = self.selection.reason("report", why)
+        if not reason:
+            self._add(_skipped(self.manifest, mf.CAMPAIGN, "report", fingerprint))
+            return
+        from pipeline.report_stage import build_all, recording_runs
+
+        self.progress.add("report", 2 * len(recording_runs(self.out)) + 1)
+        started_at, started = time.time(), time.perf_counter()
+        try:
+            build_all(self.out, self.executor, lambda item: self.progress.done("report", item, "done"))
+            error = ""
+        except Exception as exc:  # recorded failed; the previous reports stay in place
+            error = f"{type(exc).__name__}: {exc}"
+        seconds = time.perf_counter() - started
+        states = mf.file_states(_report_outputs(self.out))
+        status_ = "failed" if error else "ok"
+        self.manifest.record(
+            mf.CAMPAIGN, "report", fingerprint, states, status_, error, started_at, time.time(), seconds
+        )
+        self._add(StageResult(mf.CAMPAIGN, "report", "failed" if error else "ran", reason, error, seconds))
 
 
-def run_campaign(logdir: Path, out: Path, config_path: Path | None = None) -> RunSummary:
-    """Bring ``out`` up to date with ``logdir``: ingest, features and report where needed."""
+def _skipped(
+    manifest: mf.Manifest, run: str, stage: str, fingerprint: mf.Fingerprint | None = None
+) -> StageResult:
+    if fingerprint is not None:
+        manifest.refresh_inputs(run, stage, fingerprint)
+    row = manifest.row(run, stage)
+    if row is not None and row.status == "failed":
+        return StageResult(run, stage, "skipped", "quarantined: failed before, inputs unchanged", row.error)
+    return StageResult(run, stage, "skipped", "up to date")
+
+
+def clean_leftovers(out: Path) -> list[Path]:
+    """Remove what an interrupted run left behind (staging folders, half-swapped folders, temporary
+    files: all hidden, never read); call it only while holding the OUT lock."""
+    patterns = (
+        "ingested/.staging-*",
+        "ingested/.old-*",
+        "features/*/.staging-*",
+        "features/*/.old-*",
+        f"{STAGING_PREFIX}*",
+        ".old-reports-*",
+        "recordings/.*.tmp*",
+        ".*.tmp",
+    )
+    removed = []
+    for pattern in patterns:
+        for path in out.glob(pattern):
+            if path.is_dir():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
+def run_campaign(
+    logdir: Path,
+    out: Path,
+    config_path: Path | None = None,
+    *,
+    executor: Executor | None = None,
+    selection: Selection | None = None,
+    progress: Progress | None = None,
+) -> RunSummary:
+    """Bring ``out`` up to date with ``logdir``: ingest, features and report where needed.
+
+    Holds the OUT lock (:mod:`pipeline.lock`) for its whole duration. Runs go in parallel on
+    ``executor`` (default: in this process); the features of every run wait for the ingest of
+    the campaign's standstill run, whose noise they compute SNRs against.
+    """
     started = time.perf_counter()
     logdir, out = Path(logdir), Path(out)
+    selection = selection or Selection()
+    progress = progress or Silent()
     campaign = _load(logdir, config_path)
-    out.mkdir(parents=True, exist_ok=True)
     summary = RunSummary()
     folders = run_folders(logdir)
     runs = [d.name for d in folders]
-    noise = _noise_run(campaign, runs)
-    if noise is not None:  # the noise run first: every other run's features read it
-        folders.sort(key=lambda d: d.name != noise)
-    with mf.open_manifest(out) as manifest:
+    with out_lock(out, f"tirepipe run {logdir}"), mf.open_manifest(out) as manifest:
+        clean_leftovers(out)
         if campaign.config.source is not None and _differs(campaign.config.source, out / CONFIG_FILE):
             keep_config(campaign.config, out)
-        keep_sources(logdir, out)
-        for run_dir in folders:
-            run = run_dir.name
-            fingerprint = _ingest_fingerprint(manifest, campaign, run_dir)
-            reason = manifest.needs(run, "ingest", fingerprint)
-            if reason:
-                result = _execute(
-                    manifest,
-                    run,
-                    "ingest",
-                    fingerprint,
-                    reason,
-                    _ingest_work(run_dir, out, campaign.config),
-                    lambda run=run: _run_outputs(out, run),
-                )
-            else:
-                result = _skipped(manifest, run, "ingest", fingerprint)
-            summary.stages.append(result)
-            ingest_row = manifest.row(run, "ingest")
-            if ingest_row is None or ingest_row.status != "ok":
-                summary.stages.append(StageResult(run, "features", "skipped", "ingest failed"))
-                continue
-            fingerprint = _features_fingerprint(manifest, campaign, run, noise)
-            reason = manifest.needs(run, "features", fingerprint)
-            if reason:
-                result = _execute(
-                    manifest,
-                    run,
-                    "features",
-                    fingerprint,
-                    reason,
-                    _features_work(out, run, campaign.config, noise),
-                    lambda run=run: _features_outputs(out, run),
-                )
-            else:
-                result = _skipped(manifest, run, "features", fingerprint)
-            summary.stages.append(result)
-        summary.stages.append(_report(manifest, campaign, runs))
+        keep_sources(logdir, out, config_path)
+        wanted = [d for d in folders if selection.runs is None or d.name in selection.runs]
+        runner = _Runner(manifest, campaign, executor or SerialExecutor(), selection, progress, runs)
+        try:
+            runner.run(wanted)
+        finally:
+            progress.close()
+        order = {run: i for i, run in enumerate(runs)}
+        summary.stages = sorted(
+            runner.results, key=lambda r: (order.get(r.run, len(order)), mf.STAGES.index(r.stage))
+        )
     summary.seconds = time.perf_counter() - started
     return summary
 
@@ -306,48 +445,39 @@ def _differs(a: Path, b: Path) -> bool:
     return not b.is_file() or a.read_bytes() != b.read_bytes()
 
 
-def _report(manifest: mf.Manifest, campaign: _Campaign, runs: list[str]) -> StageResult:
-    out = manifest.out
-    if not _features_outputs_any(out):
-        return StageResult(mf.CAMPAIGN, "report", "skipped", "no features")
-    fingerprint = _report_fingerprint(manifest, campaign, runs)
-    reason = manifest.needs(mf.CAMPAIGN, "report", fingerprint)
-    if not reason and not (out / "reports" / "index.html").is_file():
-        reason = "output missing: reports/index.html"
-    if not reason:
-        return _skipped(manifest, mf.CAMPAIGN, "report", fingerprint)
-    return _execute(
-        manifest, mf.CAMPAIGN, "report", fingerprint, reason, _report_work(out), lambda: _report_outputs(out)
-    )
-
-
 def _features_outputs_any(out: Path) -> bool:
     return bool(mf.tree_files(out / "features"))
 
 
-def _logdir_of(out: Path) -> Path | None:
-    path = out / "sources.json"
+def read_sources(out: Path) -> tuple[Path, Path | None] | None:
+    """The log folder and ``--config`` file recorded in ``OUT/sources.json``, if any."""
+    path = out / SOURCES_FILE
     if not path.is_file():
         return None
-    return Path(json.loads(path.read_text())["logdir"])
+    sources = json.loads(path.read_text())
+    config = sources.get("config")
+    return Path(sources["logdir"]), Path(config) if config else None
 
 
 def status(out: Path, logdir: Path | None = None, config_path: Path | None = None) -> list[StatusRow]:
-    """Per run and stage: ``up to date``, ``stale (why)`` or ``failed (error)``.
+    """Per run and stage: ``up to date``, ``stale (why)``, ``failed (error); quarantined ...`` or,
+    for the later stages of a failed run, ``quarantined (why)``.
 
     Compares the manifest with the log folder (by default the one recorded in ``OUT/sources.json``)
     without running or recording anything.
     """
     out = Path(out)
-    logdir = Path(logdir) if logdir is not None else _logdir_of(out)
+    sources = read_sources(out)
+    if logdir is None and sources is not None:
+        logdir, config_path = sources
     if not (out / mf.MANIFEST_FILE).is_file():
         return []
     rows: list[StatusRow] = []
     with mf.open_manifest(out) as manifest:
-        if logdir is None or not logdir.is_dir():
+        if logdir is None or not Path(logdir).is_dir():
             return [StatusRow(r.run, r.stage, _state(r.status, r.error, None)) for r in manifest.status()]
-        campaign = _load(logdir, config_path)
-        folders = run_folders(logdir)
+        campaign = _load(Path(logdir), config_path)
+        folders = run_folders(Path(logdir))
         runs = [d.name for d in folders]
         noise = _noise_run(campaign, runs)
         any_stale = False
@@ -356,10 +486,12 @@ def status(out: Path, logdir: Path | None = None, config_path: Path | None = Non
             ingest_row = manifest.row(run, "ingest")
             why = manifest.needs(run, "ingest", _ingest_fingerprint(manifest, campaign, run_dir))
             rows.append(StatusRow(run, "ingest", _state_of(ingest_row, why)))
-            if why or ingest_row is None or ingest_row.status != "ok":
-                any_stale = any_stale or bool(why)
-                reason = "ingest stale" if why else "ingest failed"
-                rows.append(StatusRow(run, "features", f"stale ({reason})"))
+            if why or ingest_row is None:
+                any_stale = True
+                rows.append(StatusRow(run, "features", "stale (ingest stale)"))
+                continue
+            if ingest_row.status != "ok":
+                rows.append(StatusRow(run, "features", "quarantined (ingest failed)"))
                 continue
             row = manifest.row(run, "features")
             why = manifest.needs(run, "features", _features_fingerprint(manifest, campaign, run, noise))
@@ -382,7 +514,9 @@ def _state_of(row: mf.StageRow | None, why: str | None) -> str:
 def _state(status_: str, error: str, why: str | None) -> str:
     if why:
         return f"stale ({why})"
-    return "up to date" if status_ == "ok" else f"failed ({error})"
+    if status_ == "ok":
+        return "up to date"
+    return f"failed ({error}); quarantined until its inputs, configuration or code change"
 
 
 def states_by_stage(rows: list[StatusRow]) -> Mapping[tuple[str, str], str]:

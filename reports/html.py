@@ -41,7 +41,10 @@ __all__ = [
     "frame_to_html",
     "ltr_pairs",
     "regression_points",
+    "render_index",
     "render_report",
+    "render_run_page",
+    "report_runs",
     "run_page_name",
 ]
 
@@ -861,6 +864,41 @@ def _run_page(
 # ---------------------------------------------------------------- entry point
 
 
+def render_index(
+    inputs: ReportInputs,
+    regressions: pd.DataFrame | None,
+    extra_tables: Mapping[str, pd.DataFrame] | None = None,
+    points: Callable[[Mapping[str, object]], tuple[np.ndarray, np.ndarray] | None] | None = None,
+) -> str:
+    """The campaign page (``index.html``) of :func:`render_report`."""
+    regressions = regressions if regressions is not None else pd.DataFrame(columns=list(REGRESSION_COLUMNS))
+    resolve = points or (lambda row: regression_points(inputs, row))
+    return _index_page(inputs, regressions, resolve, extra_tables or {})
+
+
+def render_run_page(
+    inputs: ReportInputs,
+    run: str,
+    regressions: pd.DataFrame | None,
+    clock_offsets: pd.DataFrame | None = None,
+    signals: SignalSource | None = None,
+    points: Callable[[Mapping[str, object]], tuple[np.ndarray, np.ndarray] | None] | None = None,
+) -> str:
+    """The page of one run (``runs/<run>.html``) of :func:`render_report`.
+
+    It reads only ``run``'s rows of ``inputs`` (and the run conditions), so ``inputs`` may hold that
+    run alone.
+    """
+    regressions = regressions if regressions is not None else pd.DataFrame(columns=list(REGRESSION_COLUMNS))
+    resolve = points or (lambda row: regression_points(inputs, row))
+    return _run_page(inputs, run, regressions, clock_offsets, signals, resolve)
+
+
+def report_runs(inputs: ReportInputs) -> list[str]:
+    """The runs that get a page."""
+    return _runs_in(inputs)
+
+
 def render_report(
     inputs: ReportInputs,
     regressions: pd.DataFrame,
@@ -890,9 +928,7 @@ def render_report(
     Returns:
         ``index.html`` and ``runs/<run>.html`` for every run of the campaign (see :func:`run_page_name`).
     """
-    regressions = regressions if regressions is not None else pd.DataFrame(columns=list(REGRESSION_COLUMNS))
-    resolve = points or (lambda row: regression_points(inputs, row))
-    pages = {"index.html": _index_page(inputs, regressions, resolve, extra_tables or {})}
+    pages = {"index.html": render_index(inputs, regressions, extra_tables, points)}
     for run in _runs_in(inputs):
-        pages[run_page_name(run)] = _run_page(inputs, run, regressions, clock_offsets, signals, resolve)
+        pages[run_page_name(run)] = render_run_page(inputs, run, regressions, clock_offsets, signals, points)
     return pages

@@ -186,7 +186,7 @@ def test_same_seed_same_bytes_other_seed_other_truth(smoke: Path, tmp_path: Path
 def test_cli_reports_usage_errors_with_exit_code_2(tmp_path: Path, capsys):
     assert main(["generate", "--campaign", "nope", str(tmp_path)]) == 2
     assert main(["reprocess", str(tmp_path / "out")]) == 2
-    assert "not implemented yet" in capsys.readouterr().err
+    assert "has no sources.json" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
 
 

@@ -18,4 +18,5 @@ def test_run_twice_then_status(tmp_path: Path, capsys):
     assert main(["status", str(out)]) == 0
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip()]
     assert lines and all("up to date" in ln for ln in lines)
-    assert main(["run", str(logs), "--out", str(out), "--workers", "2"]) == 2
+    assert main(["run", str(logs), "--out", str(out), "--workers", "0"]) == 2
+    assert "--workers must be at least 1" in capsys.readouterr().err

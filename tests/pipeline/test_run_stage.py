@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from pipeline import manifest as mf
-from pipeline import run_stage
+from pipeline import versions as code_versions
 from pipeline.cli import main
 from pipeline.run_stage import run_campaign, states_by_stage, status
 
@@ -20,12 +20,12 @@ BROKEN_RUN = "sine_med_30mph"
 @pytest.fixture(scope="module")
 def versions():
     """The code versions, computed once: editing the tree while the tests run is not a code change."""
-    return run_stage.stage_code_versions()
+    return code_versions.stage_code_versions()
 
 
 @pytest.fixture(autouse=True)
 def pinned_versions(monkeypatch, versions):
-    monkeypatch.setattr(run_stage, "stage_code_versions", lambda: dict(versions))
+    monkeypatch.setattr(code_versions, "stage_code_versions", lambda: dict(versions))
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +133,7 @@ def test_config_and_code_changes(logdir, tmp_path, monkeypatch, versions):
     out = tmp_path / "out"
     assert not run_campaign(logs, out).failed
 
-    monkeypatch.setattr(run_stage, "stage_code_versions", lambda: {**versions, "features": "new"})
+    monkeypatch.setattr(code_versions, "stage_code_versions", lambda: {**versions, "features": "new"})
     assert states_by_stage(status(out))[(CHANGED_RUN, "features")] == "stale (code changed)"
     summary = run_campaign(logs, out)
     assert {s.stage for s in summary.stages if s.action == "ran"} <= {"features", "report"}

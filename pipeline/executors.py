@@ -1,0 +1,80 @@
+"""Where the tasks of a run execute: in this process, on a ``LocalCluster`` or on a Dask cluster.
+
+Every executor is a :class:`concurrent.futures.Executor`, so the pipeline submits the same task
+functions whatever runs them. Tasks read and write through paths every worker sees; the manifest
+is written only by the client (the process that submitted them).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, Future
+from contextlib import contextmanager
+
+from pipeline.errors import UsageError
+
+CONNECT_TIMEOUT_S = 10.0
+
+
+class SerialExecutor(Executor):
+    """Runs each task at once, in this process, when it is submitted."""
+
+    def submit(self, fn: Callable, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # handed to whoever reads the result, as a pool would
+            future.set_exception(exc)
+        return future
+
+
+def available_cores() -> int:
+    """The cores this process may run on (the default number of workers)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@contextmanager
+def open_executor(workers: int | None = None, scheduler: str | None = None) -> Iterator[Executor]:
+    """The executor of ``tirepipe run``.
+
+    Args:
+        workers: processes on this machine; None: one per core. 1 runs everything in this process.
+        scheduler: address of a running Dask scheduler (``tcp://host:8786``); its workers run the
+            tasks and ``workers`` is ignored.
+    """
+    if scheduler:
+        from distributed import Client
+
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            raise UsageError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+        try:
+            yield client.get_executor(pure=False)
+        finally:
+            client.close()
+        return
+    count = available_cores() if workers is None else workers
+    if count < 1:
+        raise UsageError(f"--workers must be at least 1, got {count}")
+    if count == 1:
+        yield SerialExecutor()
+        return
+    from distributed import Client, LocalCluster
+
+    with (
+        LocalCluster(
+            n_workers=count,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        yield client.get_executor(pure=False)

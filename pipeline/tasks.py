@@ -1,0 +1,82 @@
+"""The per-run tasks of ``tirepipe run``, as plain functions an executor can send to a worker.
+
+A task never touches the manifest: it does its work through paths and returns a
+:class:`TaskOutcome`; the client records it. An error of the run's data comes back as the
+outcome's ``error`` (the run is quarantined); a worker running other code than the client refuses
+the task, so no output is ever recorded under the wrong code version.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.config import CampaignConfig
+from pipeline.errors import PipelineError
+from pipeline.versions import loaded_code_versions
+
+
+class CodeMismatch(PipelineError):
+    """A worker's stage code differs from the client's."""
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    error: str  # empty when the stage succeeded
+    seconds: float
+    worker: str  # host:pid that ran it
+
+
+def _worker() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _check_code(stage: str, expected: str | None) -> None:
+    if expected is not None and loaded_code_versions()[stage] != expected:
+        raise CodeMismatch(
+            f"worker {_worker()} runs {stage} code {loaded_code_versions()[stage][:12]}, the client "
+            f"{expected[:12]}: install the same tirepipe on every worker"
+        )
+
+
+def _timed(work) -> TaskOutcome:
+    started = time.perf_counter()
+    try:
+        error = work()
+    except Exception as exc:  # a failing run is quarantined, the others go on
+        error = f"{type(exc).__name__}: {exc}"
+    return TaskOutcome(error, time.perf_counter() - started, _worker())
+
+
+def ingest_task(
+    run_dir: Path, out: Path, config: CampaignConfig, expected_version: str | None = None
+) -> TaskOutcome:
+    """Ingest one run folder into ``OUT/ingested/run=<run>/``."""
+    _check_code("ingest", expected_version)
+
+    def work() -> str:
+        from pipeline.ingest_stage import ingest_one_run
+
+        outcome = ingest_one_run(run_dir, out, config)
+        errors = [s.error or f"{s.relative_name} failed" for s in outcome.ingest.failures]
+        errors += [f"configuration: {e.reason}" for e in outcome.roles.errors]
+        return "; ".join(errors)
+
+    return _timed(work)
+
+
+def features_task(
+    out: Path, run: str, config: CampaignConfig, noise: str | None, expected_version: str | None = None
+) -> TaskOutcome:
+    """The features of one ingested run into ``OUT/features/<table>/run=<run>/``."""
+    _check_code("features", expected_version)
+
+    def work() -> str:
+        from pipeline.features_stage import features_for_run
+
+        return "; ".join(features_for_run(out, run, config, noise).errors)
+
+    return _timed(work)
