@@ -1,4 +1,4 @@
-"""Definitions of the generated test campaigns: ``smoke``, ``demo`` and ``full``.
+"""Definitions of the generated test campaigns: ``smoke``, ``demo``, ``bench`` and ``full``.
 
 Speeds and pressures are given in the units the test plan of seed 001 uses (mph, psi) and
 converted to SI at the edge (``RunSpec.speed_m_s``, ``RunSpec.pressure_kpa``).
@@ -250,15 +250,35 @@ def _full_runs() -> tuple[RunSpec, ...]:
     return tuple(runs)
 
 
+BENCH_RUNS = (
+    "standstill_noise",
+    "straight_30mph_30psi",
+    "steady_state_25mph",
+    "sine_med_30mph",
+    "lane_change_45mph",
+    "braking_40mph",
+    "acceleration_10_45mph",
+    "pressure_25psi_30mph",
+)
+
+
+def _bench_runs() -> tuple[RunSpec, ...]:
+    """8 runs of the full campaign at their full length (12-60 s, 281 s in all), one of each kind
+    and most formats: the pipeline benchmark's campaign."""
+    by_id = {spec.run_id: spec for spec in _full_runs()}
+    return tuple(by_id[run_id] for run_id in BENCH_RUNS)
+
+
 CAMPAIGNS = {
     "smoke": lambda: Campaign("smoke", _smoke_runs()),
     "demo": lambda: Campaign("demo", _demo_runs()),
+    "bench": lambda: Campaign("bench", _bench_runs()),
     "full": lambda: Campaign("full", _full_runs()),
 }
 
 
 def get_campaign(name: str) -> Campaign:
-    """The campaign called ``name`` (smoke, demo or full)."""
+    """The campaign called ``name`` (smoke, demo, bench or full)."""
     try:
         return CAMPAIGNS[name]()
     except KeyError:

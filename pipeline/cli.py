@@ -11,6 +11,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from datasets.campaigns import CAMPAIGNS
 from datasets.errors import DatasetError
 from pipeline import __version__
 from pipeline.errors import PipelineError, UsageError
@@ -32,7 +33,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     gen = sub.add_parser("generate", help="write a synthetic test campaign with ground truth")
     gen.add_argument("logdir", type=Path, help="folder to write the campaign into")
-    gen.add_argument("--campaign", default="demo", choices=("smoke", "demo", "full"))
+    gen.add_argument("--campaign", default="demo", choices=tuple(CAMPAIGNS))
     gen.add_argument("--seed", type=int, default=1, help="random seed (same seed, same files)")
 
     ingest = sub.add_parser("ingest", help="raw logs -> OUT/ingested/")

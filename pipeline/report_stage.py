@@ -100,14 +100,17 @@ def _write(staging: Path, name: str, data: bytes) -> None:
 
 @dataclass(frozen=True)
 class Analysis:
-    """What :func:`write_analysis` found: the runs that get a page, and notes for the console."""
+    """What :func:`write_analysis` found: the runs that get a page, the regressions the pages list,
+    the campaign page's extra tables and notes for the console."""
 
     page_runs: list[str]
+    regressions: pd.DataFrame
+    extra_tables: dict[str, pd.DataFrame]
     notes: dict[str, str]
 
 
 def write_analysis(out: Path, staging: Path) -> Analysis:
-    """Regressions, classifier and alignment tables, notes and the campaign page into ``staging``.
+    """Regressions, classifier and alignment tables and notes into ``staging``.
 
     A task: it reads every run's features and their targets.
     """
@@ -128,11 +131,6 @@ def write_analysis(out: Path, staging: Path) -> Analysis:
             f"# Notes\n\nReference forces: {inputs.reference}.\n\n"
             f"Pressure classifier: {summary}\n\nLTR: {ltr}\n"
         ).encode(),
-        "index.html": html.render_index(
-            inputs,
-            regs,
-            {"Pressure classifier (confusion, windows)": confusion, "Wheel alignment": alignment},
-        ).encode(),
     }
     for name, data in files.items():
         _write(staging, name, data)
@@ -142,16 +140,26 @@ def write_analysis(out: Path, staging: Path) -> Analysis:
         if summary
         else "no steady windows at equal speed"
     )
-    return Analysis(html.report_runs(inputs), {"ltr": ltr, "pressure classifier": classifier})
+    extra = {"Pressure classifier (confusion, windows)": confusion, "Wheel alignment": alignment}
+    notes = {"ltr": ltr, "pressure classifier": classifier}
+    return Analysis(html.report_runs(inputs), regs, extra, notes)
 
 
-def write_run_page(out: Path, staging: Path, run: str) -> str:
-    """The page of ``run`` into ``staging`` (after :func:`write_analysis`, whose regressions it
-    lists); returns its relative name. A task: it reads only this run's features and signals."""
+def write_index(out: Path, staging: Path, regs: pd.DataFrame, extra_tables: dict[str, pd.DataFrame]) -> str:
+    """The campaign page ``index.html`` into ``staging``. A task: it reads every run's features."""
+    from reports import html
+
+    page = html.render_index(load_report_inputs(out), regs, extra_tables)
+    _write(staging, "index.html", page.encode())
+    return "index.html"
+
+
+def write_run_page(out: Path, staging: Path, run: str, regs: pd.DataFrame) -> str:
+    """The page of ``run`` (listing its rows of ``regs``) into ``staging``; returns its relative
+    name. A task: it reads only this run's features and signals."""
     from reports import html
 
     inputs = load_report_inputs(out, [run])
-    regs = pq.read_table(staging / REGRESSIONS_FILE).to_pandas()
     offsets = clock_offsets(out, run)
     name = html.run_page_name(run)
     page = html.render_run_page(inputs, run, regs, offsets, IngestedSignals(out))
@@ -198,8 +206,10 @@ def build_all(
         analysis_future = executor.submit(write_analysis, out, staging)
         recordings = {run: executor.submit(write_run_recording, out, run) for run in recording_runs(out)}
         analysis = analysis_future.result()
-        note("campaign analysis and index")
-        pages = [executor.submit(write_run_page, out, staging, run) for run in analysis.page_runs]
+        note("campaign analysis")
+        regs = analysis.regressions
+        pages = [executor.submit(write_index, out, staging, regs, analysis.extra_tables)]
+        pages += [executor.submit(write_run_page, out, staging, run, regs) for run in analysis.page_runs]
         for future in as_completed(pages):
             note(future.result())
         written, seconds = [], {}
@@ -218,5 +228,5 @@ def build_all(
         written,
         seconds,
         [f"{k}: {v}" for k, v in analysis.notes.items()],
-        len(analysis.page_runs) + len(written) + 1,
+        len(pages) + len(written) + 1,
     )

@@ -292,8 +292,12 @@ class _Runner:
         item = self.pending.pop(future)
         try:
             outcome: TaskOutcome = future.result()
-        except Exception as exc:  # the worker died or refused the task (other code)
-            outcome = TaskOutcome(f"{type(exc).__name__}: {exc}", 0.0, "")
+        except Exception as exc:  # the worker died or refused the task (other code): not the run's
+            error = f"{type(exc).__name__}: {exc} (not recorded: retried by the next run)"
+            self._add(StageResult(item.run, item.stage, "failed", item.reason, error))
+            if item.stage == "ingest":
+                self.settled[item.run] = "its ingest did not complete"
+            return
         outputs = _run_outputs if item.stage == "ingest" else _features_outputs
         try:
             states = mf.file_states(outputs(self.out, item.run))
@@ -348,7 +352,7 @@ class _Runner:
             return
         from pipeline.report_stage import build_all, recording_runs
 
-        self.progress.add("report", 2 * len(recording_runs(self.out)) + 1)
+        self.progress.add("report", 2 * len(recording_runs(self.out)) + 2)
         started_at, started = time.time(), time.perf_counter()
         try:
             build_all(self.out, self.executor, lambda item: self.progress.done("report", item, "done"))

@@ -14,9 +14,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from pipeline import versions
 from pipeline.config import CampaignConfig
 from pipeline.errors import PipelineError
-from pipeline.versions import loaded_code_versions
 
 
 class CodeMismatch(PipelineError):
@@ -35,9 +35,9 @@ def _worker() -> str:
 
 
 def _check_code(stage: str, expected: str | None) -> None:
-    if expected is not None and loaded_code_versions()[stage] != expected:
+    if expected is not None and versions.loaded_code_versions()[stage] != expected:
         raise CodeMismatch(
-            f"worker {_worker()} runs {stage} code {loaded_code_versions()[stage][:12]}, the client "
+            f"worker {_worker()} runs {stage} code {versions.loaded_code_versions()[stage][:12]}, the client "
             f"{expected[:12]}: install the same tirepipe on every worker"
         )
 
