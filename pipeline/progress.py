@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import sys
 from typing import TextIO
 
@@ -54,7 +55,7 @@ class Progress:
                 file=self.stream,
                 position=position,
                 leave=True,
-                dynamic_ncols=True,
+                ncols=shutil.get_terminal_size().columns,  # 80 where the terminal reports no size
             )
         return self._bars[stage]
 
