@@ -1,5 +1,6 @@
-"""``tirepipe run`` over 8 generated runs: serial against ``--workers 2`` (a LocalCluster, its start and
-stop included), both into fresh OUT folders with byte-identical Parquet; then a no-change rerun.
+"""``tirepipe run`` over 8 generated runs: ``--workers 1`` against ``--workers 2`` (a LocalCluster), each a
+fresh process into a fresh OUT (imports and the cluster's start and stop included), with byte-identical
+Parquet; then a no-change rerun.
 
 Two sets of 8 runs: the first 8 of the demo campaign (short runs, 5-15 s of driving each, where the
 cluster's start-up weighs most) and the ``bench`` campaign (8 runs of 12-60 s at full length).
@@ -7,14 +8,17 @@ cluster's start-up weighs most) and the ``bench`` campaign (8 runs of 12-60 s at
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 from datasets.generate import generate_campaign
 from pipeline.executors import SerialExecutor, open_executor
-from pipeline.run_stage import RunSummary, run_campaign
+from pipeline.run_stage import run_campaign
 
 RUNS = 8
 WORKERS = 2
@@ -37,36 +41,56 @@ def generated_runs(campaign: str, logdir: Path) -> list[str]:
     return runs[:RUNS]
 
 
-def _timed(logs: Path, out: Path, workers: int) -> tuple[RunSummary, float]:
+def _cli_run(logs: Path, out: Path, workers: int) -> float:
+    """Wall time of one ``tirepipe run`` process (its imports and, with workers, its cluster included)."""
     started = time.perf_counter()
-    if workers == 1:
-        summary = run_campaign(logs, out, executor=SerialExecutor())
-    else:
-        with open_executor(workers) as executor:
-            summary = run_campaign(logs, out, executor=executor)
-    if summary.failed:
-        raise RuntimeError(f"benchmark run failed: {summary.failed}")
-    return summary, time.perf_counter() - started
+    done = subprocess.run(
+        [sys.executable, "-m", "pipeline", "run", str(logs), "--out", str(out), "--workers", str(workers)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "MPLBACKEND": "Agg", "RERUN_TELEMETRY_ENABLED": "false"},
+        check=False,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"benchmark run failed: {done.stderr}")
+    return time.perf_counter() - started
+
+
+def _cluster_start_stop() -> tuple[float, float]:
+    started = time.perf_counter()
+    with open_executor(WORKERS) as executor:
+        executor.submit(sum, [1]).result()
+        up = time.perf_counter() - started
+        closing = time.perf_counter()
+    return up, time.perf_counter() - closing
 
 
 def compare(campaign: str, root: Path) -> None:
-    logs = root / campaign / "logs"
+    folder = root / campaign
+    logs = folder / "logs"
     kept = generated_runs(campaign, logs)
-    serial, serial_s = _timed(logs, root / campaign / "serial", 1)
-    _, parallel_s = _timed(logs, root / campaign / "parallel", WORKERS)
-    same = _parquet(root / campaign / "serial") == _parquet(root / campaign / "parallel")
+    serial_s = _cli_run(logs, folder / "serial", 1)
+    parallel_s = _cli_run(logs, folder / "parallel", WORKERS)
+    same = _parquet(folder / "serial") == _parquet(folder / "parallel")
+    rerun_cli_s = _cli_run(logs, folder / "serial", 1)
     started = time.perf_counter()
-    again = run_campaign(logs, root / campaign / "serial", executor=SerialExecutor())
+    again = run_campaign(logs, folder / "serial", executor=SerialExecutor())
     rerun_s = time.perf_counter() - started
-    report = next(s.seconds for s in serial.stages if s.stage == "report")
-    print(f"pipeline, {len(kept)} runs of the {campaign} campaign: ingest -> features -> report")
-    print(f"  serial (in process)          {serial_s:6.2f} s  (of which report {report:.2f} s)")
-    print(f"  --workers {WORKERS} (LocalCluster)    {parallel_s:6.2f} s  incl. cluster start and stop")
+    up_s, down_s = _cluster_start_stop()
+    print(
+        f"pipeline, {len(kept)} runs of the {campaign} campaign: tirepipe run (ingest -> features -> report)"
+    )
+    print(f"  --workers 1 (serial)         {serial_s:6.2f} s")
+    print(
+        f"  --workers {WORKERS} (LocalCluster)    {parallel_s:6.2f} s"
+        f"  (of which cluster start ~{up_s:.2f} s, stop ~{down_s:.2f} s)"
+    )
     print(f"  speed-up                     {serial_s / parallel_s:6.2f} x  (goal >= 1.7 x on 2 cores)")
     print(f"  Parquet byte-identical       {same}")
     print(
-        f"  no-change rerun              {rerun_s * 1000:6.1f} ms"
-        f" ({rerun_s * 1000 / len(kept):.1f} ms per run, did work: {again.did_work})"
+        f"  no-change rerun              {rerun_s * 1000:6.1f} ms in process"
+        f" ({rerun_s * 1000 / len(kept):.1f} ms per run, did work: {again.did_work}),"
+        f" {rerun_cli_s:.2f} s as a command"
     )
 
 

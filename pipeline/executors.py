@@ -18,6 +18,15 @@ from pipeline.errors import UsageError
 CONNECT_TIMEOUT_S = 10.0
 
 
+def slots(executor: Executor) -> int:
+    """How many tasks ``executor`` runs at once: the threads of a Dask cluster's workers now, a pool's
+    workers, 1 for :class:`SerialExecutor`."""
+    client = getattr(executor, "_client", None)
+    if client is not None:  # distributed's ClientExecutor
+        return max(1, sum(client.nthreads().values()))
+    return max(1, int(getattr(executor, "_max_workers", 1)))
+
+
 class SerialExecutor(Executor):
     """Runs each task at once, in this process, when it is submitted."""
 

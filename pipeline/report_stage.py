@@ -1,18 +1,17 @@
 """The report stage: ``OUT/features/`` -> ``OUT/reports/`` (regressions, HTML) and ``OUT/recordings/``.
 
-The work is split into tasks that an executor (:mod:`pipeline.executors`) may run in parallel: the
-campaign analysis (regressions, index page), one page per run and one recording per run. The
-reports folder is built in a hidden staging folder and swapped into place; each recording is
-written to a temporary file and renamed, so a crash leaves the previous complete outputs or none.
+Two kinds of task, which an executor (:mod:`pipeline.executors`) may run in parallel: one per run
+(its page and its Rerun recording, from that run's data alone: a new run costs one page and one
+recording, not the whole report) and one for the campaign (regressions, tables, ``index.html``).
+Every file is written to a temporary file and renamed, so a crash leaves the previous complete
+file or none.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 import time
-from collections.abc import Callable
-from concurrent.futures import Executor, as_completed
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,13 +19,12 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ingest.writer import swap_in
 from pipeline.errors import UsageError
-from pipeline.executors import SerialExecutor
 from pipeline.report_inputs import load_report_inputs
 from pipeline.roles_io import load_roles, load_wheel
 
-STAGING_PREFIX = ".reports-staging-"
+REPORTS_DIR = "reports"
+RECORDINGS_DIR = "recordings"
 REGRESSIONS_FILE = "regressions.parquet"
 REGRESSION_UNITS = {
     "slope": "target unit per feature unit",
@@ -44,7 +42,6 @@ class ReportOutcome:
     recordings: list[Path] = field(default_factory=list)
     recording_seconds: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
-    tasks: int = 0
 
 
 @dataclass(frozen=True)
@@ -83,34 +80,30 @@ def _parquet_bytes(table: pa.Table) -> bytes:
     return sink.getvalue().to_pybytes()
 
 
-def new_staging(out: Path) -> Path:
-    """A fresh hidden folder the report's tasks write into before it replaces ``OUT/reports/``."""
-    staging = out / f"{STAGING_PREFIX}{os.getpid()}"
-    if staging.exists():
-        shutil.rmtree(staging)
-    staging.mkdir(parents=True)
-    return staging
-
-
-def _write(staging: Path, name: str, data: bytes) -> None:
-    path = staging / name
+def _publish_file(path: Path, data: bytes) -> Path:
+    """Write ``path`` through a temporary file renamed into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(data)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
 
 
 @dataclass(frozen=True)
-class Analysis:
-    """What :func:`write_analysis` found: the runs that get a page, the regressions the pages list,
-    the campaign page's extra tables and notes for the console."""
+class CampaignReport:
+    """What :func:`write_campaign_report` wrote (relative to OUT) and its notes for the console."""
 
-    page_runs: list[str]
-    regressions: pd.DataFrame
-    extra_tables: dict[str, pd.DataFrame]
+    files: tuple[str, ...]
     notes: dict[str, str]
 
 
-def write_analysis(out: Path, staging: Path) -> Analysis:
-    """Regressions, classifier and alignment tables and notes into ``staging``.
+def write_campaign_report(out: Path, run_pages_elsewhere: Sequence[str] = ()) -> CampaignReport:
+    """The campaign part of ``OUT/reports/``: regressions, classifier and alignment tables, notes,
+    ``index.html``, and the page of every configured run not in ``run_pages_elsewhere`` (runs
+    without logs: their page says so). Each file is written to a temporary file and renamed.
 
     A task: it reads every run's features and their targets.
     """
@@ -121,6 +114,7 @@ def write_analysis(out: Path, staging: Path) -> Analysis:
     summary, confusion = regressions.pressure_classifier(inputs)
     alignment = regressions.alignment_table(inputs)
     ltr = regressions.ltr_note(inputs)
+    extra = {"Pressure classifier (confusion, windows)": confusion, "Wheel alignment": alignment}
     files: dict[str, bytes] = {
         REGRESSIONS_FILE: _parquet_bytes(_regression_table(regs)),
         "regressions.csv": regs.to_csv(index=False).encode(),
@@ -132,101 +126,77 @@ def write_analysis(out: Path, staging: Path) -> Analysis:
             f"Pressure classifier: {summary}\n\nLTR: {ltr}\n"
         ).encode(),
     }
+    elsewhere = set(run_pages_elsewhere)
+    for run in html.report_runs(inputs):
+        if run not in elsewhere:
+            page = html.render_run_page(inputs, run, regs, clock_offsets(out, run), IngestedSignals(out))
+            files[html.run_page_name(run)] = page.encode()
+    files["index.html"] = html.render_index(inputs, regs, extra).encode()  # last: it links the rest
     for name, data in files.items():
-        _write(staging, name, data)
+        _publish_file(out / REPORTS_DIR / name, data)
     classifier = (
         f"accuracy {summary.get('accuracy', float('nan')):.2f} over {summary.get('n_windows', 0)} windows"
         f" ({summary.get('method', '')})"
         if summary
         else "no steady windows at equal speed"
     )
-    extra = {"Pressure classifier (confusion, windows)": confusion, "Wheel alignment": alignment}
-    notes = {"ltr": ltr, "pressure classifier": classifier}
-    return Analysis(html.report_runs(inputs), regs, extra, notes)
+    names = tuple(f"{REPORTS_DIR}/{name}" for name in files)
+    return CampaignReport(names, {"ltr": ltr, "pressure classifier": classifier})
 
 
-def write_index(out: Path, staging: Path, regs: pd.DataFrame, extra_tables: dict[str, pd.DataFrame]) -> str:
-    """The campaign page ``index.html`` into ``staging``. A task: it reads every run's features."""
+def run_report_files(run: str) -> tuple[str, str]:
+    """The outputs of :func:`write_run_report`, relative to OUT: the run's page and recording."""
     from reports import html
 
-    page = html.render_index(load_report_inputs(out), regs, extra_tables)
-    _write(staging, "index.html", page.encode())
-    return "index.html"
+    return f"{REPORTS_DIR}/{html.run_page_name(run)}", f"{RECORDINGS_DIR}/{run}.rrd"
 
 
-def write_run_page(out: Path, staging: Path, run: str, regs: pd.DataFrame) -> str:
-    """The page of ``run`` (listing its rows of ``regs``) into ``staging``; returns its relative
-    name. A task: it reads only this run's features and signals."""
-    from reports import html
+def write_run_report(out: Path, run: str) -> tuple[str, ...]:
+    """The page of ``run`` (with the regressions fitted on this run alone, the same rows as the
+    campaign's) and its Rerun recording, each to a temporary file renamed into place.
+
+    A task: it reads only this run's features and signals. Returns the files written.
+    """
+    from pipeline.recording_inputs import recording_inputs
+    from reports import html, recording, regressions
 
     inputs = load_report_inputs(out, [run])
-    offsets = clock_offsets(out, run)
-    name = html.run_page_name(run)
-    page = html.render_run_page(inputs, run, regs, offsets, IngestedSignals(out))
-    _write(staging, name, page.encode())
-    return name
-
-
-def recording_runs(out: Path) -> list[str]:
-    """The ingested runs, each of which gets a recording."""
-    return sorted(p.name.split("=", 1)[1] for p in (out / "ingested").glob("run=*") if p.is_dir())
-
-
-def write_run_recording(out: Path, run: str) -> tuple[Path, float]:
-    """``OUT/recordings/<run>.rrd`` (a temporary file, then renamed); returns it and its seconds.
-    A task: it reads only this run's features and signals."""
-    from pipeline.recording_inputs import recording_inputs
-    from reports import recording
-
-    started = time.perf_counter()
-    folder = out / "recordings"
-    folder.mkdir(parents=True, exist_ok=True)
-    final = folder / f"{run}.rrd"
-    tmp = folder / f".{run}.rrd.tmp-{os.getpid()}"
+    regs = regressions.regressions(inputs)
+    page_name, recording_name = run_report_files(run)
+    page = html.render_run_page(inputs, run, regs, clock_offsets(out, run), IngestedSignals(out))
+    _publish_file(out / page_name, page.encode())
+    final = out / recording_name
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
     try:
-        inputs = load_report_inputs(out, [run])
         recording.write_recording(tmp, run, **recording_inputs(out, inputs, run))
         os.replace(tmp, final)
     finally:
         tmp.unlink(missing_ok=True)
-    return final, time.perf_counter() - started
+    return page_name, recording_name
 
 
-def build_all(
-    out: Path, executor: Executor | None = None, done: Callable[[str], None] | None = None
-) -> ReportOutcome:
-    """The report stage: every task on ``executor`` (default: in this process), then the staging
-    folder swapped in as ``OUT/reports/``. ``done(item)`` is called as each task finishes."""
+def ingested_runs(out: Path) -> list[str]:
+    """The ingested runs of ``out``."""
+    return sorted(p.name.split("=", 1)[1] for p in (out / "ingested").glob("run=*") if p.is_dir())
+
+
+def build_all(out: Path) -> ReportOutcome:
+    """``tirepipe report OUT``: the campaign report, then every ingested run's page and recording."""
     if not (out / "features").is_dir():
         raise UsageError(f"{out / 'features'} does not exist: run 'tirepipe features' first")
-    executor = executor or SerialExecutor()
-    note = done or (lambda item: None)
-    staging = new_staging(out)
-    try:
-        analysis_future = executor.submit(write_analysis, out, staging)
-        recordings = {run: executor.submit(write_run_recording, out, run) for run in recording_runs(out)}
-        analysis = analysis_future.result()
-        note("campaign analysis")
-        regs = analysis.regressions
-        pages = [executor.submit(write_index, out, staging, regs, analysis.extra_tables)]
-        pages += [executor.submit(write_run_page, out, staging, run, regs) for run in analysis.page_runs]
-        for future in as_completed(pages):
-            note(future.result())
-        written, seconds = [], {}
-        for run, future in recordings.items():
-            path, took = future.result()
-            written.append(path)
-            seconds[run] = took
-            note(f"recording {run}")
-        reports_dir = swap_in(staging, out / "reports")
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging, ignore_errors=True)
+    runs = ingested_runs(out)
+    campaign = write_campaign_report(out, runs)
+    written, seconds = [], {}
+    for run in runs:
+        started = time.perf_counter()
+        written.append(out / write_run_report(out, run)[1])
+        seconds[run] = time.perf_counter() - started
+    reports_dir = out / REPORTS_DIR
     return ReportOutcome(
         reports_dir / "index.html",
         reports_dir / REGRESSIONS_FILE,
         written,
         seconds,
-        [f"{k}: {v}" for k, v in analysis.notes.items()],
-        len(pages) + len(written) + 1,
+        [f"{k}: {v}" for k, v in campaign.notes.items()],
     )

@@ -8,6 +8,7 @@ go on. Serial execution.
 
 from __future__ import annotations
 
+import heapq
 import json
 import shutil
 import time
@@ -21,7 +22,7 @@ from ingest.registry import run_entries
 from pipeline import manifest as mf
 from pipeline import versions
 from pipeline.config import CampaignConfig
-from pipeline.executors import SerialExecutor
+from pipeline.executors import SerialExecutor, slots
 from pipeline.ingest_stage import (
     CONFIG_FILE,
     SOURCES_FILE,
@@ -32,8 +33,13 @@ from pipeline.ingest_stage import (
 )
 from pipeline.lock import out_lock
 from pipeline.progress import Progress, Silent
-from pipeline.report_stage import STAGING_PREFIX
-from pipeline.tasks import TaskOutcome, features_task, ingest_task
+from pipeline.tasks import (
+    TaskOutcome,
+    campaign_report_task,
+    features_task,
+    ingest_task,
+    run_report_task,
+)
 
 FEATURE_TABLES = ("features", "wheels", "daq", "channels")
 
@@ -131,14 +137,12 @@ def _report_files(out: Path, logdir: Path, runs: list[str]) -> dict[str, Path]:
     files = mf.tree_files(out / "features", "features/")
     files.update(mf.tree_files(out / "ingested", "ingested/"))
     for run in runs:
-        files.update(mf.tree_files(logdir / run / "truth", f"truth:{run}/"))
+        files.update(_truth_files(logdir, run))
     return files
 
 
-def _report_outputs(out: Path) -> dict[str, Path]:
-    files = mf.tree_files(out / "reports", "reports/")
-    files.update(mf.tree_files(out / "recordings", "recordings/"))
-    return files
+def _truth_files(logdir: Path, run: str) -> dict[str, Path]:
+    return mf.tree_files(logdir / run / "truth", f"truth:{run}/")
 
 
 def _ingest_fingerprint(manifest: mf.Manifest, campaign: _Campaign, run_dir: Path) -> mf.Fingerprint:
@@ -178,6 +182,18 @@ def _report_fingerprint(manifest: mf.Manifest, campaign: _Campaign, runs: list[s
     return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
 
 
+def _run_report_fingerprint(manifest: mf.Manifest, campaign: _Campaign, run: str) -> mf.Fingerprint:
+    out = manifest.out
+    files = {**_run_outputs(out, run), **_features_outputs(out, run), **_truth_files(campaign.logdir, run)}
+    known = dict(manifest.known_inputs(run, "report"))
+    for stage in ("ingest", "features"):
+        row = manifest.row(run, stage)
+        if row is not None:
+            known.update(row.outputs)
+    states = mf.file_states(files, known)
+    return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
+
+
 @dataclass(frozen=True)
 class Selection:
     """What a call may do: the stages it runs (the others are left as they are), the stages it runs
@@ -193,6 +209,11 @@ class Selection:
         return why
 
 
+# what a worker takes first: the earlier stages (the campaign report waits for every run's features),
+# then the campaign report, then the runs' pages and recordings
+PRIORITY = {"ingest": 3, "features": 2, "report": 0}
+
+
 @dataclass
 class _Pending:
     run: str
@@ -205,7 +226,11 @@ class _Pending:
 
 class _Runner:
     """Submits the stages of every run to an executor as their inputs become ready and records each
-    result in the manifest as it comes back (the client alone writes the manifest)."""
+    result in the manifest as it comes back (the client alone writes the manifest).
+
+    Per run: ingest, then features (once the standstill run the SNRs need is ingested), then the
+    run's report page and recording. The campaign report follows the last features.
+    """
 
     def __init__(
         self,
@@ -222,26 +247,53 @@ class _Runner:
         self.noise = _noise_run(campaign, runs)
         self.remote = not isinstance(executor, SerialExecutor)
         self.pending: dict[Future, _Pending] = {}
+        self.ready: list[tuple] = []  # a heap of (-priority, order, item, fn, args)
+        self.submitted = 0
         self.settled: dict[str, str | None] = {}  # run -> why its ingest is stale (None: it is not)
         self.features_seen: set[str] = set()
         self.wanted: set[str] = set()
+        self.campaign_started = False
         self.results: list[StageResult] = []
-
-    def _expected(self, stage: str) -> str | None:
-        return self.campaign.versions[stage] if self.remote else None
 
     def _add(self, result: StageResult) -> None:
         self.results.append(result)
-        what = result.action if result.action != "skipped" else result.reason
+        what = result.reason
         if result.action == "ran":
             what = f"ran ({result.reason}) {result.seconds:.1f} s"
         elif result.action == "failed":
             what = f"FAILED: {result.error}"
         self.progress.done(result.stage, result.run, what)
 
+    def _skip(self, run: str, stages: tuple[str, ...], why: str) -> None:
+        for stage in stages:
+            self._add(StageResult(run, stage, "skipped", why))
+
     def _submit(self, run: str, stage: str, fingerprint: mf.Fingerprint, reason: str, fn, *args) -> None:
-        future = self.executor.submit(fn, *args, self._expected(stage))
-        self.pending[future] = _Pending(run, stage, fingerprint, reason, time.time(), len(self.pending))
+        """Queue the task; :meth:`_fill` hands it to the executor when a worker is free."""
+        expected = self.campaign.versions[stage] if self.remote else None
+        priority = PRIORITY[stage] + (run == mf.CAMPAIGN)
+        item = _Pending(run, stage, fingerprint, reason, 0.0, self.submitted)
+        heapq.heappush(self.ready, (-priority, self.submitted, item, fn, (*args, expected)))
+        self.submitted += 1
+
+    def _fill(self) -> None:
+        """Start the most urgent queued tasks while workers are free: the executor never holds a
+        queue of its own, so a later, more urgent task (a features) never waits behind a page."""
+        free = slots(self.executor) - len(self.pending) if self.ready else 0
+        while self.ready and free > 0:
+            _, _, item, fn, args = heapq.heappop(self.ready)
+            item.started_at = time.time()
+            self.pending[self.executor.submit(fn, *args)] = item
+            free -= 1
+
+    def _decide(self, run: str, stage: str, fingerprint: mf.Fingerprint, why: str | None, fn, *args) -> bool:
+        """Submit the stage if it must run (or is forced); else record it skipped. True: submitted."""
+        reason = self.selection.reason(stage, why)
+        if reason:
+            self._submit(run, stage, fingerprint, reason, fn, *args)
+            return True
+        self._add(_skipped(self.manifest, run, stage, fingerprint))
+        return False
 
     def ingest(self, run_dir: Path) -> None:
         run = run_dir.name
@@ -249,44 +301,86 @@ class _Runner:
         why = self.manifest.needs(run, "ingest", fingerprint)
         if "ingest" not in self.selection.stages:
             self.settled[run] = why
-            note = f"not selected, stale: {why}" if why else "not selected"
-            self._add(StageResult(run, "ingest", "skipped", note))
+            self._skip(run, ("ingest",), f"not selected, stale: {why}" if why else "not selected")
             return
-        reason = self.selection.reason("ingest", why)
-        if reason:
-            config = self.campaign.config
-            self._submit(run, "ingest", fingerprint, reason, ingest_task, run_dir, self.out, config)
-        else:
-            self._add(_skipped(self.manifest, run, "ingest", fingerprint))
+        config = self.campaign.config
+        if not self._decide(run, "ingest", fingerprint, why, ingest_task, run_dir, self.out, config):
             self.settled[run] = None
 
     def _noise_ready(self) -> bool:
         return self.noise is None or self.noise in self.settled or self.noise not in self.wanted
 
-    def start_ready_features(self) -> None:
-        if not self._noise_ready():
-            return
-        for run in [r for r in self.settled if r not in self.features_seen]:
-            self.features_seen.add(run)
-            self.features(run)
+    def start_ready(self) -> None:
+        """Start the features of every ingested run (once the noise run is in), and the campaign
+        report once no ingest or features is left."""
+        if self._noise_ready():
+            for run in [r for r in self.settled if r not in self.features_seen]:
+                self.features_seen.add(run)
+                self.features(run)
+        queued = [*self.pending.values(), *(entry[2] for entry in self.ready)]
+        busy = any(item.stage in ("ingest", "features") for item in queued)
+        if not self.campaign_started and not busy and self.features_seen >= self.wanted:
+            self.campaign_started = True
+            self.campaign_report()
 
     def features(self, run: str) -> None:
         row = self.manifest.row(run, "ingest")
         stale = self.settled[run]
         if row is None or row.status != "ok" or stale:
-            why = f"ingest stale ({stale})" if stale else "ingest failed" if row else "not ingested"
-            self._add(StageResult(run, "features", "skipped", why))
+            if stale:
+                self._skip(run, ("features", "report"), f"ingest stale ({stale})")
+            else:
+                self._skip(
+                    run, ("features", "report"), "quarantined (ingest failed)" if row else "not ingested"
+                )
             return
         if "features" not in self.selection.stages:
-            self._add(StageResult(run, "features", "skipped", "not selected"))
+            self._skip(run, ("features",), "not selected")
+            self.run_report(run)
             return
         fingerprint = _features_fingerprint(self.manifest, self.campaign, run, self.noise)
-        reason = self.selection.reason("features", self.manifest.needs(run, "features", fingerprint))
-        if reason:
-            args = (self.out, run, self.campaign.config, self.noise)
-            self._submit(run, "features", fingerprint, reason, features_task, *args)
+        why = self.manifest.needs(run, "features", fingerprint)
+        args = (self.out, run, self.campaign.config, self.noise)
+        if not self._decide(run, "features", fingerprint, why, features_task, *args):
+            self.run_report(run)
+
+    def run_report(self, run: str) -> None:
+        if "report" not in self.selection.stages:
+            self._skip(run, ("report",), "not selected")
+            return
+        row = self.manifest.row(run, "features")
+        if row is None or row.status != "ok":
+            self._skip(run, ("report",), "quarantined (features failed)" if row else "no features")
+            return
+        fingerprint = _run_report_fingerprint(self.manifest, self.campaign, run)
+        why = self.manifest.needs(run, "report", fingerprint)
+        self._decide(run, "report", fingerprint, why, run_report_task, self.out, run)
+
+    def campaign_report(self) -> None:
+        if "report" not in self.selection.stages:
+            self._skip(mf.CAMPAIGN, ("report",), "not selected")
+            return
+        if not _features_outputs_any(self.out):
+            self._skip(mf.CAMPAIGN, ("report",), "no features")
+            return
+        fingerprint = _report_fingerprint(self.manifest, self.campaign, self.runs)
+        why = self.manifest.needs(mf.CAMPAIGN, "report", fingerprint)
+        if not why and not (self.out / "reports" / "index.html").is_file():
+            why = "output missing: reports/index.html"
+        pages_elsewhere = tuple(self.runs)  # every run folder's page comes from its own task
+        self._decide(mf.CAMPAIGN, "report", fingerprint, why, campaign_report_task, self.out, pages_elsewhere)
+
+    def _outputs(self, item: _Pending, outcome: TaskOutcome) -> dict[str, mf.FileState]:
+        if item.stage == "ingest":
+            files = _run_outputs(self.out, item.run)
+        elif item.stage == "features":
+            files = _features_outputs(self.out, item.run)
         else:
-            self._add(_skipped(self.manifest, run, "features", fingerprint))
+            files = {name: self.out / name for name in outcome.files if (self.out / name).is_file()}
+        try:
+            return mf.file_states(files)
+        except OSError:
+            return {}
 
     def finish(self, future: Future) -> None:
         item = self.pending.pop(future)
@@ -297,18 +391,15 @@ class _Runner:
             self._add(StageResult(item.run, item.stage, "failed", item.reason, error))
             if item.stage == "ingest":
                 self.settled[item.run] = "its ingest did not complete"
+            elif item.stage == "features":
+                self._skip(item.run, ("report",), "features did not complete")
             return
-        outputs = _run_outputs if item.stage == "ingest" else _features_outputs
-        try:
-            states = mf.file_states(outputs(self.out, item.run))
-        except OSError:
-            states = {}
         status_ = "failed" if outcome.error else "ok"
         self.manifest.record(
             item.run,
             item.stage,
             item.fingerprint,
-            states,
+            self._outputs(item, outcome),
             status_,
             outcome.error,
             item.started_at,
@@ -319,53 +410,27 @@ class _Runner:
         self._add(StageResult(item.run, item.stage, action, item.reason, outcome.error, outcome.seconds))
         if item.stage == "ingest":
             self.settled[item.run] = None
+        elif item.stage == "features":
+            if outcome.error:
+                self._skip(item.run, ("report",), "quarantined (features failed)")
+            else:
+                self.run_report(item.run)
 
     def run(self, folders: list[Path]) -> None:
         self.wanted = {d.name for d in folders}
-        self.progress.add("ingest", len(folders))
-        self.progress.add("features", len(folders))
+        for stage in ("ingest", "features", "report"):
+            self.progress.add(stage, len(folders))
+        self.progress.add("report", 1)
         for run_dir in folders:
             self.ingest(run_dir)
-        self.start_ready_features()
+        self.start_ready()
+        self._fill()
         while self.pending:
             done, _ = wait(list(self.pending), return_when=FIRST_COMPLETED)
             for future in sorted(done, key=lambda f: self.pending[f].order):
                 self.finish(future)
-            self.start_ready_features()
-        self.report()
-
-    def report(self) -> None:
-        self.progress.add("report", 1)
-        if "report" not in self.selection.stages:
-            self._add(StageResult(mf.CAMPAIGN, "report", "skipped", "not selected"))
-            return
-        if not _features_outputs_any(self.out):
-            self._add(StageResult(mf.CAMPAIGN, "report", "skipped", "no features"))
-            return
-        fingerprint = _report_fingerprint(self.manifest, self.campaign, self.runs)
-        why = self.manifest.needs(mf.CAMPAIGN, "report", fingerprint)
-        if not why and not (self.out / "reports" / "index.html").is_file():
-            why = "output missing: reports/index.html"
-        reason = self.selection.reason("report", why)
-        if not reason:
-            self._add(_skipped(self.manifest, mf.CAMPAIGN, "report", fingerprint))
-            return
-        from pipeline.report_stage import build_all, recording_runs
-
-        self.progress.add("report", 2 * len(recording_runs(self.out)) + 2)
-        started_at, started = time.time(), time.perf_counter()
-        try:
-            build_all(self.out, self.executor, lambda item: self.progress.done("report", item, "done"))
-            error = ""
-        except Exception as exc:  # recorded failed; the previous reports stay in place
-            error = f"{type(exc).__name__}: {exc}"
-        seconds = time.perf_counter() - started
-        states = mf.file_states(_report_outputs(self.out))
-        status_ = "failed" if error else "ok"
-        self.manifest.record(
-            mf.CAMPAIGN, "report", fingerprint, states, status_, error, started_at, time.time(), seconds
-        )
-        self._add(StageResult(mf.CAMPAIGN, "report", "failed" if error else "ran", reason, error, seconds))
+            self.start_ready()
+            self._fill()
 
 
 def _skipped(
@@ -387,9 +452,9 @@ def clean_leftovers(out: Path) -> list[Path]:
         "ingested/.old-*",
         "features/*/.staging-*",
         "features/*/.old-*",
-        f"{STAGING_PREFIX}*",
-        ".old-reports-*",
-        "recordings/.*.tmp*",
+        "reports/.*.tmp-*",
+        "reports/runs/.*.tmp-*",
+        "recordings/.*.tmp-*",
         ".*.tmp",
     )
     removed = []
@@ -419,7 +484,7 @@ def run_campaign(
     the campaign's standstill run, whose noise they compute SNRs against.
     """
     started = time.perf_counter()
-    logdir, out = Path(logdir), Path(out)
+    logdir, out = Path(logdir).resolve(), Path(out).resolve()  # workers may start elsewhere
     selection = selection or Selection()
     progress = progress or Silent()
     campaign = _load(logdir, config_path)
@@ -432,6 +497,8 @@ def run_campaign(
             keep_config(campaign.config, out)
         keep_sources(logdir, out, config_path)
         wanted = [d for d in folders if selection.runs is None or d.name in selection.runs]
+        noise = _noise_run(campaign, runs)
+        wanted.sort(key=lambda d: d.name != noise)  # first: every other run's features wait for it
         runner = _Runner(manifest, campaign, executor or SerialExecutor(), selection, progress, runs)
         try:
             runner.run(wanted)
@@ -487,26 +554,38 @@ def status(out: Path, logdir: Path | None = None, config_path: Path | None = Non
         any_stale = False
         for run_dir in folders:
             run = run_dir.name
-            ingest_row = manifest.row(run, "ingest")
-            why = manifest.needs(run, "ingest", _ingest_fingerprint(manifest, campaign, run_dir))
-            rows.append(StatusRow(run, "ingest", _state_of(ingest_row, why)))
-            if why or ingest_row is None:
-                any_stale = True
-                rows.append(StatusRow(run, "features", "stale (ingest stale)"))
-                continue
-            if ingest_row.status != "ok":
-                rows.append(StatusRow(run, "features", "quarantined (ingest failed)"))
-                continue
-            row = manifest.row(run, "features")
-            why = manifest.needs(run, "features", _features_fingerprint(manifest, campaign, run, noise))
-            any_stale = any_stale or bool(why)
-            rows.append(StatusRow(run, "features", _state_of(row, why)))
+            for stage, state in _run_states(manifest, campaign, run_dir, noise):
+                rows.append(StatusRow(run, stage, state))
+                any_stale = any_stale or (stage != "report" and state.startswith("stale"))
         row = manifest.row(mf.CAMPAIGN, "report")
         why = "earlier stages stale" if any_stale else None
         if why is None and row is not None:
             why = manifest.needs(mf.CAMPAIGN, "report", _report_fingerprint(manifest, campaign, runs))
         rows.append(StatusRow(mf.CAMPAIGN, "report", _state_of(row, why)))
     return rows
+
+
+def _run_states(
+    manifest: mf.Manifest, campaign: _Campaign, run_dir: Path, noise: str | None
+) -> list[tuple[str, str]]:
+    """The state of each stage of one run, earliest first."""
+    run = run_dir.name
+    checks = (
+        ("ingest", lambda: _ingest_fingerprint(manifest, campaign, run_dir)),
+        ("features", lambda: _features_fingerprint(manifest, campaign, run, noise)),
+        ("report", lambda: _run_report_fingerprint(manifest, campaign, run)),
+    )
+    states: list[tuple[str, str]] = []
+    for index, (stage, fingerprint) in enumerate(checks):
+        row = manifest.row(run, stage)
+        why = manifest.needs(run, stage, fingerprint())
+        states.append((stage, _state_of(row, why)))
+        later = [name for name, _ in checks[index + 1 :]]
+        if why or row is None:
+            return states + [(name, f"stale ({stage} stale)") for name in later]
+        if row.status != "ok":
+            return states + [(name, f"quarantined ({stage} failed)") for name in later]
+    return states
 
 
 def _state_of(row: mf.StageRow | None, why: str | None) -> str:

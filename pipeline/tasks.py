@@ -28,6 +28,7 @@ class TaskOutcome:
     error: str  # empty when the stage succeeded
     seconds: float
     worker: str  # host:pid that ran it
+    files: tuple[str, ...] = ()  # what it wrote, relative to OUT (where it is not a whole folder)
 
 
 def _worker() -> str:
@@ -43,12 +44,16 @@ def _check_code(stage: str, expected: str | None) -> None:
 
 
 def _timed(work) -> TaskOutcome:
+    """Run ``work()``, which returns an error text or the files it wrote."""
     started = time.perf_counter()
+    files: tuple[str, ...] = ()
     try:
-        error = work()
+        result = work()
     except Exception as exc:  # a failing run is quarantined, the others go on
-        error = f"{type(exc).__name__}: {exc}"
-    return TaskOutcome(error, time.perf_counter() - started, _worker())
+        result = f"{type(exc).__name__}: {exc}"
+    if not isinstance(result, str):
+        files, result = tuple(result), ""
+    return TaskOutcome(result, time.perf_counter() - started, _worker(), files)
 
 
 def ingest_task(
@@ -78,5 +83,31 @@ def features_task(
         from pipeline.features_stage import features_for_run
 
         return "; ".join(features_for_run(out, run, config, noise).errors)
+
+    return _timed(work)
+
+
+def run_report_task(out: Path, run: str, expected_version: str | None = None) -> TaskOutcome:
+    """One run's report page and Rerun recording."""
+    _check_code("report", expected_version)
+
+    def work() -> tuple[str, ...]:
+        from pipeline.report_stage import write_run_report
+
+        return write_run_report(out, run)
+
+    return _timed(work)
+
+
+def campaign_report_task(
+    out: Path, run_pages_elsewhere: tuple[str, ...], expected_version: str | None = None
+) -> TaskOutcome:
+    """The campaign's regressions, tables and ``index.html``."""
+    _check_code("report", expected_version)
+
+    def work() -> tuple[str, ...]:
+        from pipeline.report_stage import write_campaign_report
+
+        return write_campaign_report(out, run_pages_elsewhere).files
 
     return _timed(work)

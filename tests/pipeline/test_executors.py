@@ -10,17 +10,16 @@ import pytest
 
 from pipeline import manifest as mf
 from pipeline import versions
-from pipeline.cli import main
 from pipeline.executors import SerialExecutor, available_cores, open_executor
 from pipeline.run_stage import run_campaign
 from pipeline.tasks import CodeMismatch, ingest_task
 
+SMOKE_RUNS = ("braking_30mph", "sine_med_30mph", "standstill_noise", "straight_30mph_30psi")
+
 
 @pytest.fixture(scope="module")
-def logdir(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("smoke") / "logs"
-    assert main(["generate", "--campaign", "smoke", "--seed", "9", str(folder)]) == 0
-    return folder
+def logdir(smoke_campaign) -> Path:
+    return smoke_campaign(9)
 
 
 def _parquet(out: Path) -> dict[str, bytes]:
@@ -58,10 +57,7 @@ def test_worker_with_other_code_refuses_and_nothing_is_recorded(logdir, tmp_path
     with ThreadPoolExecutor(max_workers=1) as executor:  # not serial: the client checks the workers' code
         summary = run_campaign(logdir, out, executor=executor)
     failed = {(s.run, s.stage) for s in summary.failed}
-    assert failed == {
-        (run, "ingest")
-        for run in ("braking_30mph", "sine_med_30mph", "standstill_noise", "straight_30mph_30psi")
-    }
+    assert failed == {(run, "ingest") for run in SMOKE_RUNS}
     assert all("CodeMismatch" in s.error and "retried by the next run" in s.error for s in summary.failed)
     assert not (out / "ingested").exists() or not list((out / "ingested").glob("run=*"))
     with mf.open_manifest(out) as manifest:

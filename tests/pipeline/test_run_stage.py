@@ -10,29 +10,19 @@ import pytest
 
 from pipeline import manifest as mf
 from pipeline import versions as code_versions
-from pipeline.cli import main
 from pipeline.run_stage import run_campaign, states_by_stage, status
 
 CHANGED_RUN = "braking_30mph"  # its daq.csv gets one value edited
 BROKEN_RUN = "sine_med_30mph"
+RUNS = ("braking_30mph", "sine_med_30mph", "standstill_noise", "straight_30mph_30psi")
+
+
+pytestmark = pytest.mark.usefixtures("pinned_code_versions")
 
 
 @pytest.fixture(scope="module")
-def versions():
-    """The code versions, computed once: editing the tree while the tests run is not a code change."""
-    return code_versions.stage_code_versions()
-
-
-@pytest.fixture(autouse=True)
-def pinned_versions(monkeypatch, versions):
-    monkeypatch.setattr(code_versions, "stage_code_versions", lambda: dict(versions))
-
-
-@pytest.fixture(scope="module")
-def logdir(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("smoke") / "logs"
-    assert main(["generate", "--campaign", "smoke", "--seed", "5", str(folder)]) == 0
-    return folder
+def logdir(smoke_campaign) -> Path:
+    return smoke_campaign(5)
 
 
 def _parquet_bytes(out: Path) -> dict[str, bytes]:
@@ -106,7 +96,8 @@ def test_failed_run_is_quarantined(logdir, tmp_path):
     summary = run_campaign(logs, out)
     assert [(s.run, s.stage) for s in summary.failed] == [(BROKEN_RUN, "ingest")]
     assert broken.name in summary.failed[0].error
-    assert summary.get(BROKEN_RUN, "features").reason == "ingest failed"
+    assert summary.get(BROKEN_RUN, "features").reason == "quarantined (ingest failed)"
+    assert summary.get(BROKEN_RUN, "report").reason == "quarantined (ingest failed)"
     for result in summary.stages:
         if result.run != BROKEN_RUN:
             assert result.action == "ran", result
@@ -127,7 +118,8 @@ def test_failed_run_is_quarantined(logdir, tmp_path):
     assert all(v == "up to date" for v in states_by_stage(status(out)).values())
 
 
-def test_config_and_code_changes(logdir, tmp_path, monkeypatch, versions):
+def test_config_and_code_changes(logdir, tmp_path, monkeypatch, pinned_code_versions):
+    versions = pinned_code_versions
     logs = tmp_path / "logs"
     shutil.copytree(logdir, logs)
     out = tmp_path / "out"
@@ -148,4 +140,5 @@ def test_config_and_code_changes(logdir, tmp_path, monkeypatch, versions):
     shutil.rmtree(out / "reports")
     summary = run_campaign(logs, out)
     assert summary.get(mf.CAMPAIGN, "report").reason.startswith("output missing")
-    assert [s.stage for s in summary.stages if s.action == "ran"] == ["report"]
+    assert {s.stage for s in summary.stages if s.action == "ran"} == {"report"}
+    assert len([s for s in summary.stages if s.action == "ran"]) == len(RUNS) + 1  # every page, the index
