@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -22,6 +23,7 @@ from pipeline.run_stage import run_campaign
 
 RUNS = 8
 WORKERS = 2
+REPEATS = 3
 SEED = 1
 
 
@@ -69,22 +71,23 @@ def compare(campaign: str, root: Path) -> None:
     folder = root / campaign
     logs = folder / "logs"
     kept = generated_runs(campaign, logs)
-    serial_s = _cli_run(logs, folder / "serial", 1)
-    parallel_s = _cli_run(logs, folder / "parallel", WORKERS)
-    same = _parquet(folder / "serial") == _parquet(folder / "parallel")
-    rerun_cli_s = _cli_run(logs, folder / "serial", 1)
+    serial, parallel = [], []
+    for repeat in range(REPEATS):  # alternated: this machine's speed drifts by 10-20 %
+        serial.append(_cli_run(logs, folder / f"serial{repeat}", 1))
+        parallel.append(_cli_run(logs, folder / f"parallel{repeat}", WORKERS))
+    same = all(_parquet(folder / f"parallel{r}") == _parquet(folder / "serial0") for r in range(REPEATS))
+    rerun_cli_s = _cli_run(logs, folder / "serial0", 1)
     started = time.perf_counter()
-    again = run_campaign(logs, folder / "serial", executor=SerialExecutor())
+    again = run_campaign(logs, folder / "serial0", executor=SerialExecutor())
     rerun_s = time.perf_counter() - started
     up_s, down_s = _cluster_start_stop()
+    serial_s, parallel_s = statistics.median(serial), statistics.median(parallel)
     print(
         f"pipeline, {len(kept)} runs of the {campaign} campaign: tirepipe run (ingest -> features -> report)"
     )
-    print(f"  --workers 1 (serial)         {serial_s:6.2f} s")
-    print(
-        f"  --workers {WORKERS} (LocalCluster)    {parallel_s:6.2f} s"
-        f"  (of which cluster start ~{up_s:.2f} s, stop ~{down_s:.2f} s)"
-    )
+    print(f"  --workers 1 (serial)         {serial_s:6.2f} s  median of {_list(serial)}")
+    print(f"  --workers {WORKERS} (LocalCluster)    {parallel_s:6.2f} s  median of {_list(parallel)}")
+    print(f"  (cluster start ~{up_s:.2f} s and stop ~{down_s:.2f} s included)")
     print(f"  speed-up                     {serial_s / parallel_s:6.2f} x  (goal >= 1.7 x on 2 cores)")
     print(f"  Parquet byte-identical       {same}")
     print(
@@ -92,6 +95,10 @@ def compare(campaign: str, root: Path) -> None:
         f" ({rerun_s * 1000 / len(kept):.1f} ms per run, did work: {again.did_work}),"
         f" {rerun_cli_s:.2f} s as a command"
     )
+
+
+def _list(values: list[float]) -> str:
+    return ", ".join(f"{v:.2f}" for v in values)
 
 
 def main() -> None:

@@ -74,9 +74,19 @@ def open_executor(workers: int | None = None, scheduler: str | None = None) -> I
     if count == 1:
         yield SerialExecutor()
         return
+    import dask
     from distributed import Client, LocalCluster
 
+    settings = {
+        # one BLAS thread per worker process, as Dask sets by default
+        "distributed.nanny.pre-spawn-environ": {
+            name: 1 for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+        },
+        # no statistical profiler sampling every thread's stack each 10 ms: the pages are plain Python
+        "distributed.worker.profile.enabled": False,
+    }
     with (
+        dask.config.set(settings),
         LocalCluster(
             n_workers=count,
             threads_per_worker=1,
