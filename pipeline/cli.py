@@ -307,7 +307,7 @@ def _reprocess(args: argparse.Namespace) -> int:
 
 
 def _status(args: argparse.Namespace) -> int:
-    from pipeline.run_stage import status
+    from pipeline.status import status
 
     if not args.out.is_dir():
         raise UsageError(f"{args.out} does not exist")

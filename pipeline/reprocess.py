@@ -15,7 +15,8 @@ from pathlib import Path
 from pipeline import manifest as mf
 from pipeline.errors import UsageError
 from pipeline.ingest_stage import run_folders
-from pipeline.run_stage import Selection, read_sources
+from pipeline.run_stage import Selection
+from pipeline.status import read_sources
 
 _RELATIVE = re.compile(r"^(\d+(?:\.\d+)?)\s*([wdhm])$")
 _UNITS = {"w": "weeks", "d": "days", "h": "hours", "m": "minutes"}

@@ -3,36 +3,42 @@
 Each stage of each run is checked against ``OUT/manifest.sqlite`` (:mod:`pipeline.manifest`) and
 runs only when its input files, its configuration or its code version changed, or its recorded
 outputs are gone. A run that fails is recorded failed (quarantined) with its error; the other runs
-go on. Serial execution.
+go on. Runs are independent and go in parallel on an executor (:mod:`pipeline.executors`); only
+this process (the client) writes the manifest. What a stage depends on is in
+:mod:`pipeline.stage_inputs`, ``tirepipe status`` in :mod:`pipeline.status`.
 """
 
 from __future__ import annotations
 
 import heapq
-import json
 import shutil
 import time
-import tomllib
-from collections.abc import Mapping
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ingest.registry import run_entries
 from pipeline import manifest as mf
-from pipeline import versions
-from pipeline.config import CampaignConfig
 from pipeline.executors import SerialExecutor, slots
 from pipeline.ingest_stage import (
     CONFIG_FILE,
-    SOURCES_FILE,
-    campaign_config,
     keep_config,
     keep_sources,
     run_folders,
 )
 from pipeline.lock import out_lock
 from pipeline.progress import Progress, Silent
+from pipeline.stage_inputs import (
+    LoadedCampaign,
+    features_fingerprint,
+    features_outputs,
+    has_features,
+    ingest_fingerprint,
+    load_campaign,
+    noise_run,
+    report_fingerprint,
+    run_outputs,
+    run_report_fingerprint,
+)
 from pipeline.tasks import (
     TaskOutcome,
     campaign_report_task,
@@ -40,8 +46,6 @@ from pipeline.tasks import (
     ingest_task,
     run_report_task,
 )
-
-FEATURE_TABLES = ("features", "wheels", "daq", "channels")
 
 
 @dataclass(frozen=True)
@@ -69,129 +73,6 @@ class RunSummary:
 
     def get(self, run: str, stage: str) -> StageResult | None:
         return next((s for s in self.stages if s.run == run and s.stage == stage), None)
-
-
-@dataclass(frozen=True)
-class StatusRow:
-    run: str
-    stage: str
-    state: str  # "up to date", "stale (why)", "failed (error)"
-
-
-@dataclass(frozen=True)
-class _Campaign:
-    logdir: Path
-    config: CampaignConfig
-    document: dict
-    config_text_hash: str
-    versions: dict[str, str]
-
-
-def _load(logdir: Path, config_path: Path | None) -> _Campaign:
-    config = campaign_config(logdir, config_path)
-    raw = config.source.read_bytes() if config.source is not None else b""
-    document = tomllib.loads(raw.decode()) if raw else {}
-    return _Campaign(logdir, config, document, mf.text_hash(raw), versions.stage_code_versions())
-
-
-def _noise_run(campaign: _Campaign, runs: list[str]) -> str | None:
-    """The standstill run the features compute SNRs against (as ``features_stage.noise_record``)."""
-    for run in campaign.config.runs.values():
-        if run.maneuver == "standstill" and run.run_id in runs:
-            return run.run_id
-    return None
-
-
-def _ingest_files(run_dir: Path, config: CampaignConfig) -> dict[str, Path]:
-    files: dict[str, Path] = {}
-    for entry in run_entries(run_dir):
-        if entry.is_dir():  # a ROS 2 bag folder
-            files.update(mf.tree_files(entry, f"{entry.relative_to(run_dir).as_posix()}/"))
-        else:
-            files[entry.relative_to(run_dir).as_posix() if entry != run_dir else entry.name] = entry
-    for dbc in config.dbc_files:
-        files[f"dbc:{dbc}"] = dbc
-    return files
-
-
-def _run_outputs(out: Path, run: str) -> dict[str, Path]:
-    return mf.tree_files(out / "ingested" / f"run={run}", f"ingested/run={run}/")
-
-
-def _features_outputs(out: Path, run: str) -> dict[str, Path]:
-    files: dict[str, Path] = {}
-    root = out / "features"
-    if root.is_dir():
-        for table in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
-            files.update(mf.tree_files(table / f"run={run}", f"features/{table.name}/run={run}/"))
-    return files
-
-
-def _features_config(campaign: _Campaign, noise: str | None) -> str:
-    section = {name: campaign.document.get(name, {}) for name in FEATURE_TABLES}
-    section["noise_run"] = noise
-    return mf.text_hash(json.dumps(section, sort_keys=True, default=str))
-
-
-def _report_files(out: Path, logdir: Path, runs: list[str]) -> dict[str, Path]:
-    files = mf.tree_files(out / "features", "features/")
-    files.update(mf.tree_files(out / "ingested", "ingested/"))
-    for run in runs:
-        files.update(_truth_files(logdir, run))
-    return files
-
-
-def _truth_files(logdir: Path, run: str) -> dict[str, Path]:
-    return mf.tree_files(logdir / run / "truth", f"truth:{run}/")
-
-
-def _ingest_fingerprint(manifest: mf.Manifest, campaign: _Campaign, run_dir: Path) -> mf.Fingerprint:
-    return manifest.fingerprint(
-        run_dir.name,
-        "ingest",
-        _ingest_files(run_dir, campaign.config),
-        campaign.config_text_hash,
-        campaign.versions["ingest"],
-    )
-
-
-def _features_fingerprint(
-    manifest: mf.Manifest, campaign: _Campaign, run: str, noise: str | None
-) -> mf.Fingerprint:
-    out = manifest.out
-    files = _run_outputs(out, run)
-    if noise is not None and noise != run:
-        files.update(_run_outputs(out, noise))
-    known = manifest.known_inputs(run, "features")
-    for source in {run, noise} - {None}:
-        row = manifest.row(source, "ingest")
-        if row is not None:
-            known = {**known, **row.outputs}
-    states = mf.file_states(files, known)
-    return mf.Fingerprint(states, _features_config(campaign, noise), campaign.versions["features"])
-
-
-def _report_fingerprint(manifest: mf.Manifest, campaign: _Campaign, runs: list[str]) -> mf.Fingerprint:
-    known: dict[str, mf.FileState] = dict(manifest.known_inputs(mf.CAMPAIGN, "report"))
-    for run in runs:
-        for stage in ("ingest", "features"):
-            row = manifest.row(run, stage)
-            if row is not None:
-                known.update(row.outputs)
-    states = mf.file_states(_report_files(manifest.out, campaign.logdir, runs), known)
-    return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
-
-
-def _run_report_fingerprint(manifest: mf.Manifest, campaign: _Campaign, run: str) -> mf.Fingerprint:
-    out = manifest.out
-    files = {**_run_outputs(out, run), **_features_outputs(out, run), **_truth_files(campaign.logdir, run)}
-    known = dict(manifest.known_inputs(run, "report"))
-    for stage in ("ingest", "features"):
-        row = manifest.row(run, stage)
-        if row is not None:
-            known.update(row.outputs)
-    states = mf.file_states(files, known)
-    return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
 
 
 @dataclass(frozen=True)
@@ -235,7 +116,7 @@ class _Runner:
     def __init__(
         self,
         manifest: mf.Manifest,
-        campaign: _Campaign,
+        campaign: LoadedCampaign,
         executor: Executor,
         selection: Selection,
         progress: Progress,
@@ -244,7 +125,7 @@ class _Runner:
         self.manifest, self.campaign, self.executor = manifest, campaign, executor
         self.selection, self.progress, self.runs = selection, progress, runs
         self.out = manifest.out
-        self.noise = _noise_run(campaign, runs)
+        self.noise = noise_run(campaign, runs)
         self.remote = not isinstance(executor, SerialExecutor)
         self.pending: dict[Future, _Pending] = {}
         self.ready: list[tuple] = []  # a heap of (-priority, order, item, fn, args)
@@ -297,7 +178,7 @@ class _Runner:
 
     def ingest(self, run_dir: Path) -> None:
         run = run_dir.name
-        fingerprint = _ingest_fingerprint(self.manifest, self.campaign, run_dir)
+        fingerprint = ingest_fingerprint(self.manifest, self.campaign, run_dir)
         why = self.manifest.needs(run, "ingest", fingerprint)
         if "ingest" not in self.selection.stages:
             self.settled[run] = why
@@ -338,7 +219,7 @@ class _Runner:
             self._skip(run, ("features",), "not selected")
             self.run_report(run)
             return
-        fingerprint = _features_fingerprint(self.manifest, self.campaign, run, self.noise)
+        fingerprint = features_fingerprint(self.manifest, self.campaign, run, self.noise)
         why = self.manifest.needs(run, "features", fingerprint)
         args = (self.out, run, self.campaign.config, self.noise)
         if not self._decide(run, "features", fingerprint, why, features_task, *args):
@@ -352,7 +233,7 @@ class _Runner:
         if row is None or row.status != "ok":
             self._skip(run, ("report",), "quarantined (features failed)" if row else "no features")
             return
-        fingerprint = _run_report_fingerprint(self.manifest, self.campaign, run)
+        fingerprint = run_report_fingerprint(self.manifest, self.campaign, run)
         why = self.manifest.needs(run, "report", fingerprint)
         self._decide(run, "report", fingerprint, why, run_report_task, self.out, run)
 
@@ -360,10 +241,10 @@ class _Runner:
         if "report" not in self.selection.stages:
             self._skip(mf.CAMPAIGN, ("report",), "not selected")
             return
-        if not _features_outputs_any(self.out):
+        if not has_features(self.out):
             self._skip(mf.CAMPAIGN, ("report",), "no features")
             return
-        fingerprint = _report_fingerprint(self.manifest, self.campaign, self.runs)
+        fingerprint = report_fingerprint(self.manifest, self.campaign, self.runs)
         why = self.manifest.needs(mf.CAMPAIGN, "report", fingerprint)
         if not why and not (self.out / "reports" / "index.html").is_file():
             why = "output missing: reports/index.html"
@@ -372,9 +253,9 @@ class _Runner:
 
     def _outputs(self, item: _Pending, outcome: TaskOutcome) -> dict[str, mf.FileState]:
         if item.stage == "ingest":
-            files = _run_outputs(self.out, item.run)
+            files = run_outputs(self.out, item.run)
         elif item.stage == "features":
-            files = _features_outputs(self.out, item.run)
+            files = features_outputs(self.out, item.run)
         else:
             files = {name: self.out / name for name in outcome.files if (self.out / name).is_file()}
         try:
@@ -487,7 +368,7 @@ def run_campaign(
     logdir, out = Path(logdir).resolve(), Path(out).resolve()  # workers may start elsewhere
     selection = selection or Selection()
     progress = progress or Silent()
-    campaign = _load(logdir, config_path)
+    campaign = load_campaign(logdir, config_path)
     summary = RunSummary()
     folders = run_folders(logdir)
     runs = [d.name for d in folders]
@@ -497,7 +378,7 @@ def run_campaign(
             keep_config(campaign.config, out)
         keep_sources(logdir, out, config_path)
         wanted = [d for d in folders if selection.runs is None or d.name in selection.runs]
-        noise = _noise_run(campaign, runs)
+        noise = noise_run(campaign, runs)
         wanted.sort(key=lambda d: d.name != noise)  # first: every other run's features wait for it
         runner = _Runner(manifest, campaign, executor or SerialExecutor(), selection, progress, runs)
         try:
@@ -514,93 +395,3 @@ def run_campaign(
 
 def _differs(a: Path, b: Path) -> bool:
     return not b.is_file() or a.read_bytes() != b.read_bytes()
-
-
-def _features_outputs_any(out: Path) -> bool:
-    return bool(mf.tree_files(out / "features"))
-
-
-def read_sources(out: Path) -> tuple[Path, Path | None] | None:
-    """The log folder and ``--config`` file recorded in ``OUT/sources.json``, if any."""
-    path = out / SOURCES_FILE
-    if not path.is_file():
-        return None
-    sources = json.loads(path.read_text())
-    config = sources.get("config")
-    return Path(sources["logdir"]), Path(config) if config else None
-
-
-def status(out: Path, logdir: Path | None = None, config_path: Path | None = None) -> list[StatusRow]:
-    """Per run and stage: ``up to date``, ``stale (why)``, ``failed (error); quarantined ...`` or,
-    for the later stages of a failed run, ``quarantined (why)``.
-
-    Compares the manifest with the log folder (by default the one recorded in ``OUT/sources.json``)
-    without running or recording anything.
-    """
-    out = Path(out)
-    sources = read_sources(out)
-    if logdir is None and sources is not None:
-        logdir, config_path = sources
-    if not (out / mf.MANIFEST_FILE).is_file():
-        return []
-    rows: list[StatusRow] = []
-    with mf.open_manifest(out) as manifest:
-        if logdir is None or not Path(logdir).is_dir():
-            return [StatusRow(r.run, r.stage, _state(r.status, r.error, None)) for r in manifest.status()]
-        campaign = _load(Path(logdir), config_path)
-        folders = run_folders(Path(logdir))
-        runs = [d.name for d in folders]
-        noise = _noise_run(campaign, runs)
-        any_stale = False
-        for run_dir in folders:
-            run = run_dir.name
-            for stage, state in _run_states(manifest, campaign, run_dir, noise):
-                rows.append(StatusRow(run, stage, state))
-                any_stale = any_stale or (stage != "report" and state.startswith("stale"))
-        row = manifest.row(mf.CAMPAIGN, "report")
-        why = "earlier stages stale" if any_stale else None
-        if why is None and row is not None:
-            why = manifest.needs(mf.CAMPAIGN, "report", _report_fingerprint(manifest, campaign, runs))
-        rows.append(StatusRow(mf.CAMPAIGN, "report", _state_of(row, why)))
-    return rows
-
-
-def _run_states(
-    manifest: mf.Manifest, campaign: _Campaign, run_dir: Path, noise: str | None
-) -> list[tuple[str, str]]:
-    """The state of each stage of one run, earliest first."""
-    run = run_dir.name
-    checks = (
-        ("ingest", lambda: _ingest_fingerprint(manifest, campaign, run_dir)),
-        ("features", lambda: _features_fingerprint(manifest, campaign, run, noise)),
-        ("report", lambda: _run_report_fingerprint(manifest, campaign, run)),
-    )
-    states: list[tuple[str, str]] = []
-    for index, (stage, fingerprint) in enumerate(checks):
-        row = manifest.row(run, stage)
-        why = manifest.needs(run, stage, fingerprint())
-        states.append((stage, _state_of(row, why)))
-        later = [name for name, _ in checks[index + 1 :]]
-        if why or row is None:
-            return states + [(name, f"stale ({stage} stale)") for name in later]
-        if row.status != "ok":
-            return states + [(name, f"quarantined ({stage} failed)") for name in later]
-    return states
-
-
-def _state_of(row: mf.StageRow | None, why: str | None) -> str:
-    if row is None:
-        return f"stale ({why or 'never run'})"
-    return _state(row.status, row.error, why)
-
-
-def _state(status_: str, error: str, why: str | None) -> str:
-    if why:
-        return f"stale ({why})"
-    if status_ == "ok":
-        return "up to date"
-    return f"failed ({error}); quarantined until its inputs, configuration or code change"
-
-
-def states_by_stage(rows: list[StatusRow]) -> Mapping[tuple[str, str], str]:
-    return {(r.run, r.stage): r.state for r in rows}

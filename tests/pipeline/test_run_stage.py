@@ -10,7 +10,8 @@ import pytest
 
 from pipeline import manifest as mf
 from pipeline import versions as code_versions
-from pipeline.run_stage import run_campaign, states_by_stage, status
+from pipeline.run_stage import run_campaign
+from pipeline.status import states_by_stage, status
 
 CHANGED_RUN = "braking_30mph"  # its daq.csv gets one value edited
 BROKEN_RUN = "sine_med_30mph"

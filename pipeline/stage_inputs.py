@@ -1,0 +1,139 @@
+"""What each stage of ``tirepipe run`` depends on and writes: its input files, configuration and code
+version (the fingerprint the manifest compares), and its outputs."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from ingest.registry import run_entries
+from pipeline import manifest as mf
+from pipeline import versions
+from pipeline.config import CampaignConfig
+from pipeline.ingest_stage import campaign_config
+
+FEATURE_TABLES = ("features", "wheels", "daq", "channels")
+
+
+@dataclass(frozen=True)
+class LoadedCampaign:
+    """A log folder's configuration as the stages see it, with the code versions of this process."""
+
+    logdir: Path
+    config: CampaignConfig
+    document: dict
+    config_text_hash: str
+    versions: dict[str, str]
+
+
+def load_campaign(logdir: Path, config_path: Path | None) -> LoadedCampaign:
+    config = campaign_config(logdir, config_path)
+    raw = config.source.read_bytes() if config.source is not None else b""
+    document = tomllib.loads(raw.decode()) if raw else {}
+    return LoadedCampaign(logdir, config, document, mf.text_hash(raw), versions.stage_code_versions())
+
+
+def noise_run(campaign: LoadedCampaign, runs: list[str]) -> str | None:
+    """The standstill run the features compute SNRs against (as ``features_stage.noise_record``)."""
+    for run in campaign.config.runs.values():
+        if run.maneuver == "standstill" and run.run_id in runs:
+            return run.run_id
+    return None
+
+
+def ingest_files(run_dir: Path, config: CampaignConfig) -> dict[str, Path]:
+    files: dict[str, Path] = {}
+    for entry in run_entries(run_dir):
+        if entry.is_dir():  # a ROS 2 bag folder
+            files.update(mf.tree_files(entry, f"{entry.relative_to(run_dir).as_posix()}/"))
+        else:
+            files[entry.relative_to(run_dir).as_posix() if entry != run_dir else entry.name] = entry
+    for dbc in config.dbc_files:
+        files[f"dbc:{dbc}"] = dbc
+    return files
+
+
+def run_outputs(out: Path, run: str) -> dict[str, Path]:
+    return mf.tree_files(out / "ingested" / f"run={run}", f"ingested/run={run}/")
+
+
+def features_outputs(out: Path, run: str) -> dict[str, Path]:
+    files: dict[str, Path] = {}
+    root = out / "features"
+    if root.is_dir():
+        for table in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+            files.update(mf.tree_files(table / f"run={run}", f"features/{table.name}/run={run}/"))
+    return files
+
+
+def features_config(campaign: LoadedCampaign, noise: str | None) -> str:
+    section = {name: campaign.document.get(name, {}) for name in FEATURE_TABLES}
+    section["noise_run"] = noise
+    return mf.text_hash(json.dumps(section, sort_keys=True, default=str))
+
+
+def report_files(out: Path, logdir: Path, runs: list[str]) -> dict[str, Path]:
+    files = mf.tree_files(out / "features", "features/")
+    files.update(mf.tree_files(out / "ingested", "ingested/"))
+    for run in runs:
+        files.update(truth_files(logdir, run))
+    return files
+
+
+def truth_files(logdir: Path, run: str) -> dict[str, Path]:
+    return mf.tree_files(logdir / run / "truth", f"truth:{run}/")
+
+
+def ingest_fingerprint(manifest: mf.Manifest, campaign: LoadedCampaign, run_dir: Path) -> mf.Fingerprint:
+    return manifest.fingerprint(
+        run_dir.name,
+        "ingest",
+        ingest_files(run_dir, campaign.config),
+        campaign.config_text_hash,
+        campaign.versions["ingest"],
+    )
+
+
+def features_fingerprint(
+    manifest: mf.Manifest, campaign: LoadedCampaign, run: str, noise: str | None
+) -> mf.Fingerprint:
+    out = manifest.out
+    files = run_outputs(out, run)
+    if noise is not None and noise != run:
+        files.update(run_outputs(out, noise))
+    known = manifest.known_inputs(run, "features")
+    for source in {run, noise} - {None}:
+        row = manifest.row(source, "ingest")
+        if row is not None:
+            known = {**known, **row.outputs}
+    states = mf.file_states(files, known)
+    return mf.Fingerprint(states, features_config(campaign, noise), campaign.versions["features"])
+
+
+def report_fingerprint(manifest: mf.Manifest, campaign: LoadedCampaign, runs: list[str]) -> mf.Fingerprint:
+    known: dict[str, mf.FileState] = dict(manifest.known_inputs(mf.CAMPAIGN, "report"))
+    for run in runs:
+        for stage in ("ingest", "features"):
+            row = manifest.row(run, stage)
+            if row is not None:
+                known.update(row.outputs)
+    states = mf.file_states(report_files(manifest.out, campaign.logdir, runs), known)
+    return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
+
+
+def run_report_fingerprint(manifest: mf.Manifest, campaign: LoadedCampaign, run: str) -> mf.Fingerprint:
+    out = manifest.out
+    files = {**run_outputs(out, run), **features_outputs(out, run), **truth_files(campaign.logdir, run)}
+    known = dict(manifest.known_inputs(run, "report"))
+    for stage in ("ingest", "features"):
+        row = manifest.row(run, stage)
+        if row is not None:
+            known.update(row.outputs)
+    states = mf.file_states(files, known)
+    return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
+
+
+def has_features(out: Path) -> bool:
+    return bool(mf.tree_files(out / "features"))
