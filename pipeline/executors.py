@@ -8,6 +8,7 @@ is written only by the client (the process that submitted them).
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future
@@ -16,6 +17,26 @@ from contextlib import contextmanager
 from pipeline.errors import UsageError
 
 CONNECT_TIMEOUT_S = 10.0
+ONE_BLAS_THREAD = {name: 1 for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+WORKER_MODULES = (  # what the tasks import, loaded once in the fork server
+    "distributed",
+    "pipeline.tasks",
+    "pipeline.ingest_stage",
+    "pipeline.features_stage",
+    "pipeline.report_stage",
+    "pipeline.recording_inputs",
+    "ingest.registry",
+    "ingest.readers.tdms",
+    "ingest.readers.mdf",
+    "ingest.readers.csv_text",
+    "ingest.readers.can_logs",
+    "ingest.readers.mcap_file",
+    "ingest.readers.ros1",
+    "ingest.readers.ros2",
+    "reports.html",
+    "reports.recording",
+    "reports.regressions",
+)
 
 
 def slots(executor: Executor) -> int:
@@ -78,10 +99,8 @@ def open_executor(workers: int | None = None, scheduler: str | None = None) -> I
     from distributed import Client, LocalCluster
 
     settings = {
-        # one BLAS thread per worker process, as Dask sets by default
-        "distributed.nanny.pre-spawn-environ": {
-            name: 1 for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-        },
+        "distributed.worker.multiprocessing-method": start_forkserver(),
+        "distributed.nanny.pre-spawn-environ": ONE_BLAS_THREAD,  # Dask's MALLOC_TRIM_THRESHOLD_ left out
         # no statistical profiler sampling every thread's stack each 10 ms: the pages are plain Python
         "distributed.worker.profile.enabled": False,
     }
@@ -97,3 +116,26 @@ def open_executor(workers: int | None = None, scheduler: str | None = None) -> I
         Client(cluster) as client,
     ):
         yield client.get_executor(pure=False)
+
+
+def start_forkserver() -> str:
+    """Start multiprocessing's fork server with the task modules imported, and return the start
+    method for the LocalCluster's workers: ``forkserver`` (each worker is forked from that fresh,
+    single-threaded process, so it starts in milliseconds with numpy, pandas, pyarrow, matplotlib
+    and the readers already imported, once for all workers), or ``spawn`` where there is none."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return "spawn"
+    from multiprocessing import forkserver
+
+    saved = {name: os.environ.get(name) for name in ONE_BLAS_THREAD}
+    os.environ.update({name: str(value) for name, value in ONE_BLAS_THREAD.items()})
+    try:  # the server reads the environment (one BLAS thread) when it starts, here
+        multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_MODULES))
+        forkserver.ensure_running()
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+    return "forkserver"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
 from pathlib import Path
 
 from pipeline import manifest as mf
@@ -28,7 +27,10 @@ def stage_code_versions() -> dict[str, str]:
     return {stage: mf.code_version(folders, files) for stage, (folders, files) in CODE.items()}
 
 
-@lru_cache(maxsize=1)
+_AT_IMPORT = stage_code_versions()  # the code this process imported (a fork server's workers inherit it)
+
+
 def loaded_code_versions() -> dict[str, str]:
-    """The code versions of this process, computed once (a worker's answer to "which code runs here")."""
-    return stage_code_versions()
+    """The code versions of the source this process imported: a worker's answer to "which code runs
+    here" (a long-lived worker whose files changed on disk since still runs, and reports, the old code)."""
+    return dict(_AT_IMPORT)

@@ -71,3 +71,34 @@ def test_worker_with_other_code_refuses_and_nothing_is_recorded(logdir, tmp_path
     serial = tmp_path / "serial"
     assert not run_campaign(logdir, serial, executor=SerialExecutor()).failed
     assert _parquet(out) == _parquet(serial) and _parquet(out)
+
+
+def test_worker_modules_import():
+    """The fork server preloads these (and skips a name that does not import, silently): each must exist."""
+    import importlib
+
+    from pipeline.executors import WORKER_MODULES
+
+    for name in WORKER_MODULES:
+        assert importlib.import_module(name).__name__ == name
+
+
+def test_local_cluster_workers_start_from_the_fork_server(logdir, tmp_path):
+    """With ``--workers 2`` the workers are forked from the fork server (started with
+    OPENBLAS_NUM_THREADS=1, so numpy's BLAS runs one thread in each) and produce the serial run's bytes."""
+    import os
+
+    out = tmp_path / "out"
+    with open_executor(2) as executor:
+        client = executor._client
+        parents = client.run(
+            os.getppid
+        )  # spawned workers are this process's children; forked ones the server's
+        assert len(parents) == 2 and os.getpid() not in parents.values() and len(set(parents.values())) == 1
+        blas = client.run(lambda: os.environ.get("OPENBLAS_NUM_THREADS"))
+        assert set(blas.values()) == {"1"}
+        summary = run_campaign(logdir, out, executor=executor)
+    assert not summary.failed
+    serial = tmp_path / "serial"
+    assert not run_campaign(logdir, serial, executor=SerialExecutor()).failed
+    assert _parquet(out) == _parquet(serial)
