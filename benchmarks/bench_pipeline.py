@@ -59,9 +59,11 @@ def _cli_run(logs: Path, out: Path, workers: int) -> float:
 
 
 def _cluster_start_stop() -> tuple[float, float]:
+    """Seconds until a fresh LocalCluster's workers are up (tasks run in this process meanwhile), and
+    to stop it."""
     started = time.perf_counter()
     with open_executor(WORKERS) as executor:
-        executor.submit(sum, [1]).result()
+        executor.wait_started()
         up = time.perf_counter() - started
         closing = time.perf_counter()
     return up, time.perf_counter() - closing
@@ -87,7 +89,7 @@ def compare(campaign: str, root: Path) -> None:
     )
     print(f"  --workers 1 (serial)         {serial_s:6.2f} s  median of {_list(serial)}")
     print(f"  --workers {WORKERS} (LocalCluster)    {parallel_s:6.2f} s  median of {_list(parallel)}")
-    print(f"  (cluster start ~{up_s:.2f} s and stop ~{down_s:.2f} s included)")
+    print(f"  (workers up after ~{up_s:.2f} s, tasks run in the client until then; stop ~{down_s:.2f} s)")
     print(f"  speed-up                     {serial_s / parallel_s:6.2f} x  (goal >= 1.7 x on 2 cores)")
     print(f"  Parquet byte-identical       {same}")
     print(

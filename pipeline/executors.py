@@ -10,8 +10,9 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import threading
 from collections.abc import Callable, Iterator
-from concurrent.futures import Executor, Future
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from contextlib import contextmanager
 
 from pipeline.errors import UsageError
@@ -42,10 +43,83 @@ WORKER_MODULES = (  # what the tasks import, loaded once in the fork server
 def slots(executor: Executor) -> int:
     """How many tasks ``executor`` runs at once: the threads of a Dask cluster's workers now, a pool's
     workers, 1 for :class:`SerialExecutor`."""
+    if isinstance(executor, StartingCluster):
+        return executor.slots()
     client = getattr(executor, "_client", None)
     if client is not None:  # distributed's ClientExecutor
         return max(1, sum(client.nthreads().values()))
     return max(1, int(getattr(executor, "_max_workers", 1)))
+
+
+class StartingCluster(Executor):
+    """A ``LocalCluster`` that starts in the background: until its workers are up (about 2 s, the fork
+    server importing the task modules), tasks run one at a time in a thread of this process, so the
+    start costs no time; after that every task goes to the cluster."""
+
+    def __init__(self, workers: int, settings: dict) -> None:
+        self._workers, self._settings = workers, settings
+        self._local = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tirepipe-task")
+        self._local_running = 0
+        self._lock = threading.Lock()
+        self._ready = threading.Event()
+        self._cluster = self._client = self._executor = None
+        self._error: BaseException | None = None
+        self._starter = threading.Thread(target=self._start, name="tirepipe-cluster-start", daemon=True)
+        self._starter.start()
+
+    def _start(self) -> None:
+        import dask
+        from distributed import Client, LocalCluster
+
+        try:
+            with dask.config.set(self._settings):
+                self._cluster = LocalCluster(
+                    n_workers=self._workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
+                self._client = Client(self._cluster)
+                self._executor = self._client.get_executor(pure=False)
+        except BaseException as exc:  # raised to the caller by wait_started / shutdown
+            self._error = exc
+        finally:
+            self._ready.set()
+
+    def wait_started(self) -> None:
+        self._ready.wait()
+        if self._error is not None:
+            raise self._error
+
+    def slots(self) -> int:
+        """The cluster's threads once it is up (plus a task still running here), else 1."""
+        with self._lock:
+            local = self._local_running
+        if not self._ready.is_set() or self._executor is None:
+            return 1
+        return self._workers + local
+
+    def submit(self, fn: Callable, /, *args, **kwargs) -> Future:
+        if self._ready.is_set() and self._executor is not None:
+            return self._executor.submit(fn, *args, **kwargs)
+        with self._lock:
+            self._local_running += 1
+        future = self._local.submit(fn, *args, **kwargs)
+        future.add_done_callback(self._local_done)
+        return future
+
+    def _local_done(self, _future: Future) -> None:
+        with self._lock:
+            self._local_running -= 1
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._local.shutdown(wait=True, cancel_futures=cancel_futures)
+        self._ready.wait()
+        if self._client is not None:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
 
 
 class SerialExecutor(Executor):
@@ -95,27 +169,18 @@ def open_executor(workers: int | None = None, scheduler: str | None = None) -> I
     if count == 1:
         yield SerialExecutor()
         return
-    import dask
-    from distributed import Client, LocalCluster
-
     settings = {
         "distributed.worker.multiprocessing-method": start_forkserver(),
         "distributed.nanny.pre-spawn-environ": ONE_BLAS_THREAD,  # Dask's MALLOC_TRIM_THRESHOLD_ left out
         # no statistical profiler sampling every thread's stack each 10 ms: the pages are plain Python
         "distributed.worker.profile.enabled": False,
     }
-    with (
-        dask.config.set(settings),
-        LocalCluster(
-            n_workers=count,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client.get_executor(pure=False)
+    executor = StartingCluster(count, settings)
+    try:
+        yield executor
+        executor.wait_started()  # a cluster that could not start is an error even if unused
+    finally:
+        executor.shutdown()
 
 
 def start_forkserver() -> str:

@@ -93,6 +93,7 @@ class Selection:
 # what a worker takes first: the earlier stages (the campaign report waits for every run's features),
 # then the campaign report, then the runs' pages and recordings
 PRIORITY = {"ingest": 3, "features": 2, "report": 0}
+REFILL_S = 0.1  # how often free workers are looked for while tasks run, s
 
 
 @dataclass
@@ -307,7 +308,8 @@ class _Runner:
         self.start_ready()
         self._fill()
         while self.pending:
-            done, _ = wait(list(self.pending), return_when=FIRST_COMPLETED)
+            # the timeout: an executor may gain workers (a cluster still starting, or growing)
+            done, _ = wait(list(self.pending), timeout=REFILL_S, return_when=FIRST_COMPLETED)
             for future in sorted(done, key=lambda f: self.pending[f].order):
                 self.finish(future)
             self.start_ready()

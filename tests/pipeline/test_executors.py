@@ -90,6 +90,7 @@ def test_local_cluster_workers_start_from_the_fork_server(logdir, tmp_path):
 
     out = tmp_path / "out"
     with open_executor(2) as executor:
+        executor.wait_started()
         client = executor._client
         parents = client.run(
             os.getppid
