@@ -299,6 +299,7 @@ class _Runner:
                 self.run_report(item.run)
 
     def run(self, folders: list[Path]) -> None:
+        folders = sorted(folders, key=lambda d: d.name != self.noise)  # every features waits for it
         self.wanted = {d.name for d in folders}
         for stage in ("ingest", "features", "report"):
             self.progress.add(stage, len(folders))
@@ -316,11 +317,8 @@ class _Runner:
             self._fill()
 
 
-def _skipped(
-    manifest: mf.Manifest, run: str, stage: str, fingerprint: mf.Fingerprint | None = None
-) -> StageResult:
-    if fingerprint is not None:
-        manifest.refresh_inputs(run, stage, fingerprint)
+def _skipped(manifest: mf.Manifest, run: str, stage: str, fingerprint: mf.Fingerprint) -> StageResult:
+    manifest.refresh_inputs(run, stage, fingerprint)
     row = manifest.row(run, stage)
     if row is not None and row.status == "failed":
         return StageResult(run, stage, "skipped", "quarantined: failed before, inputs unchanged", row.error)
@@ -380,8 +378,6 @@ def run_campaign(
             keep_config(campaign.config, out)
         keep_sources(logdir, out, config_path)
         wanted = [d for d in folders if selection.runs is None or d.name in selection.runs]
-        noise = noise_run(campaign, runs)
-        wanted.sort(key=lambda d: d.name != noise)  # first: every other run's features wait for it
         runner = _Runner(manifest, campaign, executor or SerialExecutor(), selection, progress, runs)
         try:
             runner.run(wanted)

@@ -86,6 +86,19 @@ def truth_files(logdir: Path, run: str) -> dict[str, Path]:
     return mf.tree_files(logdir / run / "truth", f"truth:{run}/")
 
 
+def _known_states(
+    manifest: mf.Manifest, run: str, stage: str, sources: list[tuple[str, str]]
+) -> dict[str, mf.FileState]:
+    """The file states already hashed: the stage's recorded inputs and the recorded outputs of the
+    (run, stage) pairs it reads (for the fast path of :func:`manifest.file_states`)."""
+    known = dict(manifest.known_inputs(run, stage))
+    for source_run, source_stage in sources:
+        row = manifest.row(source_run, source_stage)
+        if row is not None:
+            known.update(row.outputs)
+    return known
+
+
 def ingest_fingerprint(manifest: mf.Manifest, campaign: LoadedCampaign, run_dir: Path) -> mf.Fingerprint:
     return manifest.fingerprint(
         run_dir.name,
@@ -103,22 +116,14 @@ def features_fingerprint(
     files = run_outputs(out, run)
     if noise is not None and noise != run:
         files.update(run_outputs(out, noise))
-    known = manifest.known_inputs(run, "features")
-    for source in {run, noise} - {None}:
-        row = manifest.row(source, "ingest")
-        if row is not None:
-            known = {**known, **row.outputs}
-    states = mf.file_states(files, known)
+    sources = [(source, "ingest") for source in sorted({run, noise} - {None})]
+    states = mf.file_states(files, _known_states(manifest, run, "features", sources))
     return mf.Fingerprint(states, features_config(campaign, noise), campaign.versions["features"])
 
 
 def report_fingerprint(manifest: mf.Manifest, campaign: LoadedCampaign, runs: list[str]) -> mf.Fingerprint:
-    known: dict[str, mf.FileState] = dict(manifest.known_inputs(mf.CAMPAIGN, "report"))
-    for run in runs:
-        for stage in ("ingest", "features"):
-            row = manifest.row(run, stage)
-            if row is not None:
-                known.update(row.outputs)
+    sources = [(run, stage) for run in runs for stage in ("ingest", "features")]
+    known = _known_states(manifest, mf.CAMPAIGN, "report", sources)
     states = mf.file_states(report_files(manifest.out, campaign.logdir, runs), known)
     return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
 
@@ -126,12 +131,9 @@ def report_fingerprint(manifest: mf.Manifest, campaign: LoadedCampaign, runs: li
 def run_report_fingerprint(manifest: mf.Manifest, campaign: LoadedCampaign, run: str) -> mf.Fingerprint:
     out = manifest.out
     files = {**run_outputs(out, run), **features_outputs(out, run), **truth_files(campaign.logdir, run)}
-    known = dict(manifest.known_inputs(run, "report"))
-    for stage in ("ingest", "features"):
-        row = manifest.row(run, stage)
-        if row is not None:
-            known.update(row.outputs)
-    states = mf.file_states(files, known)
+    states = mf.file_states(
+        files, _known_states(manifest, run, "report", [(run, "ingest"), (run, "features")])
+    )
     return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
 
 

@@ -205,8 +205,8 @@ def run_page_name(run: str) -> str:
 # ---------------------------------------------------------------- data helpers
 
 
-def _runs_in(inputs: ReportInputs) -> list[str]:
-    """Every run of the campaign: the configured ones first, then any others with data."""
+def report_runs(inputs: ReportInputs) -> list[str]:
+    """Every run of the campaign (each gets a page): the configured ones first, then any others with data."""
     order: list[str] = []
     for frame in (inputs.runs, inputs.revolutions, inputs.quality, inputs.modes):
         if not frame.empty and "run" in frame:
@@ -487,9 +487,9 @@ def _regression_figures(
 
 def _conditions(inputs: ReportInputs) -> pd.DataFrame:
     """The test conditions of every run, with the revolution counts and valid ratio per wheel."""
-    runs = inputs.runs.copy() if not inputs.runs.empty else pd.DataFrame({"run": _runs_in(inputs)})
+    runs = inputs.runs.copy() if not inputs.runs.empty else pd.DataFrame({"run": report_runs(inputs)})
     known = set(runs["run"])
-    extra = [r for r in _runs_in(inputs) if r not in known]
+    extra = [r for r in report_runs(inputs) if r not in known]
     if extra:
         runs = pd.concat([runs, pd.DataFrame({"run": extra})], ignore_index=True)
     config_runs = getattr(inputs.config, "runs", {}) or {}
@@ -608,7 +608,7 @@ def _index_page(
     points: Callable[[Mapping[str, object]], tuple[np.ndarray, np.ndarray] | None],
     extra_tables: Mapping[str, pd.DataFrame],
 ) -> str:
-    runs = _runs_in(inputs)
+    runs = report_runs(inputs)
     wheels = _wheels_in(inputs)
     vehicle = getattr(inputs.config, "vehicle", {}) or {}
     title = f"Campaign report: {vehicle.get('name', 'test campaign')}"
@@ -894,11 +894,6 @@ def render_run_page(
     return _run_page(inputs, run, regressions, clock_offsets, signals, resolve)
 
 
-def report_runs(inputs: ReportInputs) -> list[str]:
-    """The runs that get a page."""
-    return _runs_in(inputs)
-
-
 def render_report(
     inputs: ReportInputs,
     regressions: pd.DataFrame,
@@ -929,6 +924,6 @@ def render_report(
         ``index.html`` and ``runs/<run>.html`` for every run of the campaign (see :func:`run_page_name`).
     """
     pages = {"index.html": render_index(inputs, regressions, extra_tables, points)}
-    for run in _runs_in(inputs):
+    for run in report_runs(inputs):
         pages[run_page_name(run)] = render_run_page(inputs, run, regressions, clock_offsets, signals, points)
     return pages
