@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
@@ -82,7 +83,7 @@ class StartingCluster(Executor):
                 )
                 self._client = Client(self._cluster)
                 self._executor = self._client.get_executor(pure=False)
-        except BaseException as exc:  # raised to the caller by wait_started / shutdown
+        except Exception as exc:  # the tasks go on in this process; see wait_started
             self._error = exc
         finally:
             self._ready.set()
@@ -178,9 +179,15 @@ def open_executor(workers: int | None = None, scheduler: str | None = None) -> I
     executor = StartingCluster(count, settings)
     try:
         yield executor
-        executor.wait_started()  # a cluster that could not start is an error even if unused
     finally:
         executor.shutdown()
+    try:
+        executor.wait_started()
+    except Exception as exc:  # every task ran in this process instead: slower, not wrong
+        print(
+            f"tirepipe: warning: the LocalCluster did not start ({exc}); the run went on serially",
+            file=sys.stderr,
+        )
 
 
 def start_forkserver() -> str:

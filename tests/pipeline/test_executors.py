@@ -10,7 +10,7 @@ import pytest
 
 from pipeline import manifest as mf
 from pipeline import versions
-from pipeline.executors import SerialExecutor, available_cores, open_executor
+from pipeline.executors import SerialExecutor, available_cores, open_executor, slots
 from pipeline.run_stage import run_campaign
 from pipeline.tasks import CodeMismatch, ingest_task
 
@@ -103,3 +103,20 @@ def test_local_cluster_workers_start_from_the_fork_server(logdir, tmp_path):
     serial = tmp_path / "serial"
     assert not run_campaign(logdir, serial, executor=SerialExecutor()).failed
     assert _parquet(out) == _parquet(serial)
+
+
+def test_a_cluster_that_cannot_start_leaves_the_tasks_in_this_process():
+    """While (and if) the LocalCluster does not come up, tasks run in a thread of this process."""
+    import os
+
+    from pipeline.executors import StartingCluster
+
+    executor = StartingCluster(2, {"distributed.worker.multiprocessing-method": "no-such-method"})
+    try:
+        assert executor.submit(os.getpid).result(timeout=60) == os.getpid()
+        with pytest.raises(Exception, match="failed to start"):  # the nanny cannot spawn its worker
+            executor.wait_started()
+        assert slots(executor) == 1
+        assert executor.submit(sum, [1, 2]).result(timeout=60) == 3
+    finally:
+        executor.shutdown()
