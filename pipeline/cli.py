@@ -33,13 +33,16 @@ def _build_parser() -> argparse.ArgumentParser:
 
     gen = sub.add_parser("generate", help="write a synthetic test campaign with ground truth")
     gen.add_argument("logdir", type=Path, help="folder to write the campaign into")
-    gen.add_argument("--campaign", default="demo", choices=tuple(CAMPAIGNS))
+    gen.add_argument(
+        "--campaign",
+        default="demo",
+        choices=tuple(CAMPAIGNS),
+        help="which campaign: smoke (4 short runs, every format), demo (16 runs), full (default: demo)",
+    )
     gen.add_argument("--seed", type=int, default=1, help="random seed (same seed, same files)")
 
     ingest = sub.add_parser("ingest", help="raw logs -> OUT/ingested/")
-    ingest.add_argument("logdir", type=Path)
-    ingest.add_argument("--out", type=Path, required=True)
-    ingest.add_argument("--config", type=Path)
+    _log_options(ingest)
 
     for name, text in (
         ("features", "OUT/ingested/ -> OUT/features/"),
@@ -47,27 +50,29 @@ def _build_parser() -> argparse.ArgumentParser:
         ("status", "what is up to date, stale, failed or quarantined"),
     ):
         cmd = sub.add_parser(name, help=text)
-        cmd.add_argument("out", type=Path)
+        cmd.add_argument("out", type=Path, help="the output folder of 'tirepipe ingest' or 'tirepipe run'")
 
     run = sub.add_parser("run", help="all stages, incremental")
-    run.add_argument("logdir", type=Path)
-    run.add_argument("--out", type=Path, required=True)
-    run.add_argument("--config", type=Path)
+    _log_options(run)
     run.add_argument(
         "--until", choices=STAGES, default=STAGES[-1], help="last stage to bring up to date (default: report)"
     )
     _parallel_options(run)
 
     validate = sub.add_parser("validate", help="compare features with a generated campaign's truth")
-    validate.add_argument("out", type=Path)
-    validate.add_argument("logdir", type=Path)
+    validate.add_argument("out", type=Path, help="the output folder the features are in")
+    validate.add_argument(
+        "logdir", type=Path, help="the generated log folder whose truth/ they are checked against"
+    )
 
     view = sub.add_parser("view", help="open a run's Rerun recording")
-    view.add_argument("run")
-    view.add_argument("--out", type=Path)
+    view.add_argument("run", help="the run id (its folder name in the log folder)")
+    view.add_argument("--out", type=Path, help="the output folder holding recordings/ (default: demo/out)")
 
     reprocess = sub.add_parser("reprocess", help="reprocess stale runs or force a stage")
-    reprocess.add_argument("out", type=Path)
+    reprocess.add_argument(
+        "out", type=Path, help="an output folder written by 'tirepipe run' (its sources.json)"
+    )
     reprocess.add_argument(
         "--since", help="only runs with a log file modified since: 2026-12-01, 2026-12-01T18:00, 36h, 7d"
     )
@@ -77,6 +82,14 @@ def _build_parser() -> argparse.ArgumentParser:
     reprocess.add_argument("--all", action="store_true", help="redo the selected stages even when up to date")
     _parallel_options(reprocess)
     return parser
+
+
+def _log_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("logdir", type=Path, help="the log folder: one sub-folder of raw logs per run")
+    parser.add_argument("--out", type=Path, required=True, help="the output folder (created if missing)")
+    parser.add_argument(
+        "--config", type=Path, help="the campaign.toml to use (default: LOGDIR/campaign.toml if present)"
+    )
 
 
 def _parallel_options(parser: argparse.ArgumentParser) -> None:
@@ -173,10 +186,16 @@ def _features(args: argparse.Namespace) -> int:
             f"{w}: {s['valid']}/{s['revolutions']} valid revolutions, {s['modes']} mode rows"
             for w, s in sorted(result.wheels.items())
         ]
-        print(f"  {result.run_id:<26} " + ("; ".join(parts) if parts else "no instrumented wheel"))
+        ran = sorted({f"{p.family.name} {p.wheel}".strip() for p in result.families if not p.missing})
+        if not parts and not result.errors:
+            parts = [f"families ran: {', '.join(ran)}" if ran else "no feature family has its roles"]
+        print(f"  {result.run_id:<26} " + "; ".join(parts or ["failed"]))
+        for plan in result.skipped:
+            where = f" on {plan.wheel}" if plan.wheel else ""
+            print(f"    skipped {plan.family.name}{where}: {plan.reason}")
         for error in result.errors:
             errors += 1
-            print(f"tirepipe: error: {error}", file=sys.stderr)
+            print(f"tirepipe: error: {result.run_id}: {error}", file=sys.stderr)
     print(
         f"features of {len(results)} runs in {args.out / 'features'} in {time.perf_counter() - started:.1f} s"
     )
@@ -260,7 +279,9 @@ def _view(args: argparse.Namespace) -> int:
     return subprocess.call(command, env=rerun_env())
 
 
-def _print_summary(summary, what: str) -> int:
+def _print_summary(summary, what: str, out: Path) -> int:
+    """Print the summary of a ``run`` / ``reprocess``; the exit code: 2 when a stage failed on the
+    configuration, 1 while any stage failed now or stays quarantined from before, else 0."""
     for item in summary.failed:
         print(f"tirepipe: error: {item.run} {item.stage}: {item.error}", file=sys.stderr)
     counts: dict[str, dict[str, int]] = {}
@@ -270,9 +291,23 @@ def _print_summary(summary, what: str) -> int:
         counts[item.stage][kind] += 1
     for stage, kinds in counts.items():
         print(f"  {stage:<9} " + ", ".join(f"{n} {kind}" for kind, n in kinds.items()))
-    state = "did work" if summary.did_work else "nothing to do: every stage is up to date"
+    if summary.failed or summary.quarantined:
+        print(f"  failed ({len(summary.failed) + len(summary.quarantined)}):")
+        for item in summary.failed:
+            print(f"    {item.run} {item.stage}: failed now: {item.error}")
+        for row in summary.quarantined:
+            print(f"    {row.run} {row.stage}: quarantined (failed before, inputs unchanged): {row.error}")
+        print(f"  why and what to change: tirepipe status {out}")
+    if summary.did_work:
+        state = "did work"
+    elif summary.quarantined:
+        state = f"nothing new to do; {len(summary.quarantined)} failed stages stay quarantined"
+    else:
+        state = "nothing to do: every stage is up to date"
     print(f"{what}: {state} ({summary.seconds:.2f} s)")
-    return 1 if summary.failed else 0
+    if summary.configuration_failed:
+        return 2
+    return 0 if summary.ok else 1
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -287,7 +322,7 @@ def _run(args: argparse.Namespace) -> int:
         summary = run_campaign(
             args.logdir, args.out, args.config, executor=executor, selection=selection, progress=Progress()
         )
-    return _print_summary(summary, f"run of {args.logdir} into {args.out}")
+    return _print_summary(summary, f"run of {args.logdir} into {args.out}", args.out)
 
 
 def _reprocess(args: argparse.Namespace) -> int:
@@ -303,7 +338,7 @@ def _reprocess(args: argparse.Namespace) -> int:
         summary = run_campaign(
             logdir, args.out, config, executor=executor, selection=selection, progress=Progress()
         )
-    return _print_summary(summary, f"reprocess of {args.out} (logs {logdir})")
+    return _print_summary(summary, f"reprocess of {args.out} (logs {logdir})", args.out)
 
 
 def _status(args: argparse.Namespace) -> int:

@@ -3,38 +3,31 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 
+from features.family import RoleSeries, RolesMissing, WheelSignals
 from ingest.calibration import ROLES_PREFIX
 
+__all__ = [
+    "IngestedRoles",
+    "RoleSeries",
+    "RolesMissing",
+    "WheelSignals",
+    "instrumented_wheels",
+    "iter_wheel_chunks",
+    "load_roles",
+    "load_wheel",
+    "load_wheel_schema",
+    "role_streams",
+]
+
 TIRE_AXES = ("acc_radial", "acc_circ", "acc_lat")
-
-
-class RolesMissing(LookupError):
-    """A run has no roles stream holding the requested role."""
-
-
-@dataclass(frozen=True)
-class RoleSeries:
-    """One role: times (ns, reference clock), SI values, and the role's metadata."""
-
-    role: str
-    time_ns: np.ndarray
-    values: np.ndarray
-    unit: str
-    options: dict = field(default_factory=dict)
-    relative_time: bool = False
-
-    @property
-    def sample_rate_hz(self) -> float:
-        if len(self.time_ns) < 2:
-            return 0.0
-        return 1e9 / float(np.median(np.diff(self.time_ns)))
 
 
 def role_streams(run_folder: Path) -> dict[str, Path]:
@@ -79,26 +72,6 @@ def load_roles(run_folder: Path, roles: list[str]) -> dict[str, RoleSeries]:
                     relative_time=relative,
                 )
     return result
-
-
-@dataclass(frozen=True)
-class WheelSignals:
-    """The in-tire signals of one wheel on one time base (the DAQ).
-
-    ``radial``, ``circ``, ``lat`` in m/s^2 (CONTRACT.md axes), ``encoder`` as logged (V for a
-    sawtooth, counts for a pulse counter), ``encoder_index`` the index counter where there is one.
-    """
-
-    wheel: str
-    time_ns: np.ndarray
-    sample_rate_hz: float
-    radial: np.ndarray
-    circ: np.ndarray
-    lat: np.ndarray
-    encoder: np.ndarray | None
-    encoder_options: dict
-    encoder_index: np.ndarray | None = None
-    relative_time: bool = False
 
 
 def load_wheel(run_folder: Path, wheel: str) -> WheelSignals:
@@ -237,3 +210,36 @@ def _slice(
         relative_time=relative,
     )
     return signals, core_start - lo, core_end - lo
+
+
+@dataclass(frozen=True)
+class IngestedRoles:
+    """The :class:`features.family.RoleData` of one ingested run (``OUT/ingested/run=<id>``)."""
+
+    run_id: str
+    folder: Path
+
+    @classmethod
+    def of(cls, out: Path, run_id: str) -> IngestedRoles:
+        return cls(run_id, out / "ingested" / f"run={run_id}")
+
+    @cached_property
+    def _where(self) -> dict[str, Path]:
+        return role_streams(self.folder)
+
+    def roles(self) -> frozenset[str]:
+        return frozenset(self._where)
+
+    def load(self, roles: Sequence[str]) -> Mapping[str, RoleSeries]:
+        return load_roles(self.folder, list(roles))
+
+    def wheel(self, wheel: str) -> WheelSignals:
+        return load_wheel(self.folder, wheel)
+
+    def wheel_schema(self, wheel: str) -> WheelSignals:
+        return load_wheel_schema(self.folder, wheel)
+
+    def wheel_chunks(
+        self, wheel: str, chunk_samples: int, margin_samples: int
+    ) -> Iterator[tuple[WheelSignals, int, int]]:
+        return iter_wheel_chunks(self.folder, wheel, chunk_samples, margin_samples)

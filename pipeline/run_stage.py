@@ -31,7 +31,7 @@ from pipeline.stage_inputs import (
     LoadedCampaign,
     features_fingerprint,
     features_outputs,
-    has_features,
+    has_ingested,
     ingest_fingerprint,
     load_campaign,
     noise_run,
@@ -40,6 +40,7 @@ from pipeline.stage_inputs import (
     run_report_fingerprint,
 )
 from pipeline.tasks import (
+    CONFIGURATION_ERROR,
     TaskOutcome,
     campaign_report_task,
     features_task,
@@ -60,8 +61,12 @@ class StageResult:
 
 @dataclass
 class RunSummary:
+    """What a call did (``stages``) and what stays failed from before (``quarantined``: manifest
+    rows of the log folder's runs whose last attempt failed and that this call did not redo)."""
+
     stages: list[StageResult] = field(default_factory=list)
     seconds: float = 0.0
+    quarantined: list[mf.StageRow] = field(default_factory=list)
 
     @property
     def did_work(self) -> bool:
@@ -70,6 +75,17 @@ class RunSummary:
     @property
     def failed(self) -> list[StageResult]:
         return [s for s in self.stages if s.action == "failed"]
+
+    @property
+    def ok(self) -> bool:
+        """Nothing failed now and nothing stays quarantined: the exit code 0 of ``run``."""
+        return not self.failed and not self.quarantined
+
+    @property
+    def configuration_failed(self) -> bool:
+        """A stage failed (now or before) on the configuration (a role's channel): exit code 2."""
+        errors = [s.error for s in self.failed] + [r.error for r in self.quarantined]
+        return any(e.startswith(CONFIGURATION_ERROR) for e in errors)
 
     def get(self, run: str, stage: str) -> StageResult | None:
         return next((s for s in self.stages if s.run == run and s.stage == stage), None)
@@ -242,8 +258,8 @@ class _Runner:
         if "report" not in self.selection.stages:
             self._skip(mf.CAMPAIGN, ("report",), "not selected")
             return
-        if not has_features(self.out):
-            self._skip(mf.CAMPAIGN, ("report",), "no features")
+        if not has_ingested(self.out):
+            self._skip(mf.CAMPAIGN, ("report",), "no run ingested")
             return
         fingerprint = report_fingerprint(self.manifest, self.campaign, self.runs)
         why = self.manifest.needs(mf.CAMPAIGN, "report", fingerprint)
@@ -325,6 +341,24 @@ def _skipped(manifest: mf.Manifest, run: str, stage: str, fingerprint: mf.Finger
     return StageResult(run, stage, "skipped", "up to date")
 
 
+def _still_failed(manifest: mf.Manifest, runs: list[str], done: list[StageResult]) -> list[mf.StageRow]:
+    """The failed manifest rows of the log folder's runs (and the campaign report) that this call
+    did not attempt: they stay quarantined until their inputs change."""
+    attempted = {(s.run, s.stage) for s in done if s.action != "skipped"}
+    failed_now = {s.run for s in done if s.action == "failed"}
+    known = {*runs, mf.CAMPAIGN}
+    order = {run: i for i, run in enumerate(runs)}
+    rows = [
+        row
+        for row in manifest.status()
+        if row.status == "failed"
+        and row.run in known
+        and (row.run, row.stage) not in attempted
+        and row.run not in failed_now
+    ]
+    return sorted(rows, key=lambda r: (order.get(r.run, len(order)), mf.STAGES.index(r.stage)))
+
+
 def clean_leftovers(out: Path) -> list[Path]:
     """Remove what an interrupted run left behind (staging folders, half-swapped folders, temporary
     files: all hidden, never read); call it only while holding the OUT lock."""
@@ -387,6 +421,7 @@ def run_campaign(
         summary.stages = sorted(
             runner.results, key=lambda r: (order.get(r.run, len(order)), mf.STAGES.index(r.stage))
         )
+        summary.quarantined = _still_failed(manifest, runs, summary.stages)
     summary.seconds = time.perf_counter() - started
     return summary
 

@@ -137,5 +137,8 @@ def run_report_fingerprint(manifest: mf.Manifest, campaign: LoadedCampaign, run:
     return mf.Fingerprint(states, campaign.config_text_hash, campaign.versions["report"])
 
 
-def has_features(out: Path) -> bool:
-    return bool(mf.tree_files(out / "features"))
+def has_ingested(out: Path) -> bool:
+    """Whether any run is ingested in ``out`` (the campaign report covers every ingested run,
+    with features or without)."""
+    ingested = out / "ingested"
+    return ingested.is_dir() and any(p.is_dir() for p in ingested.glob("run=*"))

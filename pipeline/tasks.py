@@ -18,6 +18,8 @@ from pipeline import versions
 from pipeline.config import CampaignConfig
 from pipeline.errors import PipelineError
 
+CONFIGURATION_ERROR = "configuration error: "  # how a task's error text starts when campaign.toml is wrong
+
 
 class CodeMismatch(PipelineError):
     """A worker's stage code differs from the client's."""
@@ -66,8 +68,8 @@ def ingest_task(
         from pipeline.ingest_stage import ingest_one_run
 
         outcome = ingest_one_run(run_dir, out, config)
-        errors = [s.error or f"{s.relative_name} failed" for s in outcome.ingest.failures]
-        errors += [f"configuration: {e.reason}" for e in outcome.roles.errors]
+        errors = [f"{CONFIGURATION_ERROR}{e.reason}" for e in outcome.roles.errors]  # first: exit code 2
+        errors += [s.error or f"{s.relative_name} failed" for s in outcome.ingest.failures]
         return "; ".join(errors)
 
     return _timed(work)

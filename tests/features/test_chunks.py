@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pyarrow.parquet as pq
 
+from features import tire
 from pipeline import features_stage
 from pipeline.config import load_config
 
@@ -20,8 +21,8 @@ def test_sliced_run_equals_whole_run(demo_campaign, monkeypatch):
     noise = features_stage.noise_record(demo_campaign.out, config)
     features_stage.features_for_run(demo_campaign.out, run, config, noise)
     whole = {w: _revolutions(demo_campaign, run, w) for w in ("FR", "RL")}
-    monkeypatch.setattr(features_stage, "CHUNK_S", 2.5)
-    monkeypatch.setattr(features_stage, "MARGIN_S", 0.8)
+    monkeypatch.setattr(tire, "CHUNK_S", 2.5)
+    monkeypatch.setattr(tire, "MARGIN_S", 0.8)
     features_stage.features_for_run(demo_campaign.out, run, config, noise)
     for wheel, reference in whole.items():
         sliced = _revolutions(demo_campaign, run, wheel)

@@ -1,0 +1,19 @@
+"""The registry of feature families: a new family is one module in ``features/`` and one line here.
+
+The features stage runs, per run (and wheel), every family whose roles the run has, in this order.
+"""
+
+from __future__ import annotations
+
+from features import tire
+from features.family import Family
+
+FAMILIES: tuple[Family, ...] = (tire.FAMILY,)
+
+
+def family_tables() -> tuple[str, ...]:
+    """Every table name a family may write, in registry order."""
+    names: list[str] = []
+    for family in FAMILIES:
+        names.extend(t for t in family.tables if t not in names)
+    return tuple(names)
