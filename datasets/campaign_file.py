@@ -10,7 +10,6 @@ from datasets.params import G
 from datasets.simulate import AXES, daq_channel_name
 
 ROLE_AXIS = {"radial": "acc_radial", "circ": "acc_circ", "lat": "acc_lat"}
-KMH_TO_M_S = 1.0 / 3.6
 
 
 def channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
@@ -38,11 +37,14 @@ def channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
             "ppr": sensors.encoder_ppr,
             "index_channel": f"{wheel}_EncIndex",
         }
+    # the ECU reports omega * its own radius in km/h: the scale takes that to km/h at the wheel's
+    # radius_m, which the unit table and radius_m turn into the angular speed, rad/s
+    ecu_to_wheel = campaign.tire.nominal_radius_m / campaign.vehicle.abs_nominal_radius_m
     for wheel in WHEELS:
         roles[f"{wheel}.wheel_speed"] = {
             "channel": f"WheelSpeeds.WS_{wheel}",
-            "scale": round(KMH_TO_M_S, 7),
-            "unit": "m/s",
+            "scale": round(ecu_to_wheel, 7),
+            "unit": "km/h",
         }
     roles["vehicle.speed"] = {"channel": "/vbox/velocity/twist.linear.x", "scale": 1.0, "unit": "m/s"}
     for axis in "xyz":
@@ -57,7 +59,7 @@ def channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
         "scale": round(math.radians(sensors.msw_deg_per_v), 7),
         "unit": "rad",
     }
-    roles["vehicle.brake_pressure"] = {"channel": "Brake.BrakePressure", "scale": 1e5, "unit": "Pa"}
+    roles["vehicle.brake_pressure"] = {"channel": "Brake.BrakePressure", "unit": "bar"}
     roles["vehicle.engine_torque"] = {"channel": "Engine.EngineTorque", "scale": 1.0, "unit": "N*m"}
     return roles
 

@@ -21,21 +21,27 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ingest import clock
+from ingest import clock, roles
 from ingest.errors import ConfigurationError
-from ingest.model import TIME_COLUMN, TIME_REFERENCE_KEY, TIME_RELATIVE, TIME_UNIX
+from ingest.model import CAN_DECODING_PREFIX, TIME_COLUMN, TIME_REFERENCE_KEY, TIME_RELATIVE, TIME_UNIX
 from ingest.writer import stream_name, write_batches, write_table
 
 ROLES_PREFIX = "roles."
 CLOCK_STREAM = "clock_offsets"
-DERIVED_PREFIXES = (ROLES_PREFIX, CLOCK_STREAM)
+DERIVED_PREFIXES = (ROLES_PREFIX, CLOCK_STREAM, CAN_DECODING_PREFIX)  # streams ingest derives
 BATCH_ROWS = 1_000_000
 SLOW_SIGNAL_MIN_OFFSET_S = 0.1
 
 
 @dataclass(frozen=True)
 class RoleSpec:
-    """A role (``FR.acc_radial``) found in a channel, with its linear calibration to SI units."""
+    """A role (``FR.acc_radial``) found in a channel, with its linear calibration.
+
+    ``scale``/``offset`` take the raw value to ``unit`` (default: the role's SI unit of
+    :mod:`ingest.roles`); the unit table takes it on to SI. ``radius_m`` (m) is the wheel's radius,
+    which divides a linear unit given to an angular role (a wheel speed in km/h). The values
+    written are ``raw * si_scale + si_offset``.
+    """
 
     role: str
     channel: str
@@ -43,6 +49,7 @@ class RoleSpec:
     offset: float = 0.0
     unit: str = ""
     options: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    radius_m: float | None = None
 
     @property
     def owner(self) -> str:
@@ -53,6 +60,27 @@ class RoleSpec:
     def kind(self) -> str:
         """``acc_radial``, ``encoder``, ``speed`` ..."""
         return self.role.split(".", 1)[1]
+
+    @property
+    def conversion(self) -> roles.Conversion:
+        """The raw -> SI map; ConfigurationError when the role or unit does not allow one."""
+        mode = self.options.get("mode")
+        return roles.conversion(self.role, self.scale, self.offset, self.unit, mode, self.radius_m)
+
+    @property
+    def si_unit(self) -> str:
+        """The SI unit of the written values (``m/s^2``, ``rad/s`` ...)."""
+        return self.conversion.si_unit
+
+    @property
+    def si_scale(self) -> float:
+        """SI units per raw unit (V -> m/s^2 for an accelerometer)."""
+        return self.conversion.scale
+
+    @property
+    def si_offset(self) -> float:
+        """SI value of a raw zero, in the SI unit."""
+        return self.conversion.offset
 
 
 @dataclass(frozen=True)
@@ -148,7 +176,9 @@ def _batches(path: Path, columns: list[str]) -> Iterator[pa.RecordBatch]:
 
 
 def _si(spec: RoleSpec, column: pa.Array) -> np.ndarray:
-    return column.to_numpy(zero_copy_only=False).astype(np.float64) * spec.scale + spec.offset
+    """The raw values of ``column`` in the role's SI unit."""
+    conversion = spec.conversion
+    return column.to_numpy(zero_copy_only=False).astype(np.float64) * conversion.scale + conversion.offset
 
 
 def _load(source: RoleSource) -> tuple[np.ndarray, np.ndarray]:
@@ -265,23 +295,32 @@ def _estimate_device(
 @dataclass
 class RolesResult:
     resolved: dict[str, str] = field(default_factory=dict)  # role -> "stream/column"
+    units: dict[str, str] = field(default_factory=dict)  # role -> SI unit of its column
     errors: list[ConfigurationError] = field(default_factory=list)
     offsets: list[DeviceOffset] = field(default_factory=list)
     reference: str = ""
 
 
 def _field(spec: RoleSpec, ref: ChannelRef, offset: DeviceOffset | None) -> pa.Field:
+    """The role's column: SI ``unit``, the calibration as configured (``source_unit``, ``scale``,
+    ``offset``) and as applied (``si_scale``, ``si_offset``, ``radius_m`` where it divided)."""
+    conversion = spec.conversion
     meta = {
-        "unit": spec.unit or "",
+        "unit": conversion.si_unit,
         "role": spec.role,
         "channel": spec.channel,
         "source_stream": ref.stream,
         "source_column": ref.column,
+        "source_unit": conversion.source_unit,
         "scale": repr(spec.scale),
         "offset": repr(spec.offset),
+        "si_scale": repr(conversion.scale),
+        "si_offset": repr(conversion.offset),
         "clock_offset_ns": str(offset.offset_ns if offset else 0),
         "options": json.dumps(dict(spec.options), sort_keys=True),
     }
+    if conversion.radius_m is not None:
+        meta["radius_m"] = repr(conversion.radius_m)
     return pa.field(spec.role, pa.float64(), metadata=meta)
 
 
@@ -363,15 +402,17 @@ def build_roles(run_folder: Path, specs: tuple[RoleSpec, ...], staging: Path | N
     sources: list[RoleSource] = []
     for spec in specs:
         try:
+            unit = spec.si_unit  # ConfigurationError for a role or unit with no conversion to SI
             ref = index.resolve(spec)
         except ConfigurationError as exc:
             result.errors.append(exc)
             continue
+        result.units[spec.role] = unit
         result.resolved[spec.role] = f"{ref.stream}/{ref.column}"
         sources += _role_sources(spec, ref)
     if not sources:
         return result
-    encoders = [s for s in sources if s.spec.kind in ("encoder", "encoder_count")]
+    encoders = [s for s in sources if s.spec.kind in roles.ENCODER_KINDS]
     reference = min(s.source_file for s in encoders) if encoders else sources[0].source_file
     result.reference = reference
     ref_sources = [s for s in sources if s.source_file == reference]

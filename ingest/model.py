@@ -23,6 +23,9 @@ TIME_RELATIVE = b"relative"
 UNIT_KEY = b"unit"
 SOURCE_CHANNEL_KEY = b"source_channel"
 CAN_RAW_STREAM = "can_raw"
+CAN_DECODING_PREFIX = "can_decoding."
+CAN_DECODING_DBC_STREAM = CAN_DECODING_PREFIX + "dbc"
+CAN_DECODING_UNMATCHED_STREAM = CAN_DECODING_PREFIX + "unmatched"
 
 CAN_RAW_SCHEMA = pa.schema(
     [
@@ -57,21 +60,86 @@ class Notice:
     message: str
 
 
+@dataclass(frozen=True)
+class DbcUse:
+    """How one DBC fared on one bus of one CAN log (a row of ``can_decoding.dbc``).
+
+    Attributes:
+        bus: the bus (channel number as the log writes it, as in ``can_raw``).
+        dbc: file name of the DBC; ``""`` when the run has no DBC at all.
+        t_first_ns, t_last_ns: time of the first and last frame (of any kind) on the bus, ns, in the
+            log's ``time_reference``.
+        frames: data frames on the bus (remote and error frames are never decoded).
+        frames_decoded: data frames on the bus this DBC decoded.
+        message_names: stream names of this DBC's messages that occurred on the bus, sorted.
+    """
+
+    bus: int
+    dbc: str
+    t_first_ns: int
+    t_last_ns: int
+    frames: int
+    frames_decoded: int
+    message_names: tuple[str, ...] = ()
+
+    @property
+    def messages(self) -> int:
+        """How many distinct messages of this DBC occurred on the bus."""
+        return len(self.message_names)
+
+
+@dataclass(frozen=True)
+class UnmatchedId:
+    """Data frames of one arbitration id on one bus that no DBC decoded (a row of
+    ``can_decoding.unmatched``); ``t_first_ns`` / ``t_last_ns`` are their first and last times, ns."""
+
+    bus: int
+    arbitration_id: int
+    is_extended: bool
+    t_first_ns: int
+    t_last_ns: int
+    frames: int
+
+
+@dataclass(frozen=True)
+class CanDecoding:
+    """The accounting of the DBC decoding of one CAN log.
+
+    Attributes:
+        source_file: the log's name relative to the run folder (readers give the file name;
+            :func:`ingest.run.ingest_run_files` puts the relative name).
+        time_reference: ``unix`` or ``relative``, as the log's ``can_raw`` times.
+        dbc: one row per (bus, DBC), buses ascending, DBCs in the order they were given.
+        unmatched: one row per (bus, id) no DBC decoded, by bus, then standard before extended, then id.
+    """
+
+    source_file: str
+    time_reference: str
+    dbc: tuple[DbcUse, ...]
+    unmatched: tuple[UnmatchedId, ...]
+
+
 @dataclass
 class ReadContext:
     """What a reader may use besides the file itself.
 
     Attributes:
-        dbc_paths: DBC files to decode CAN frames with (those of the run folder and the config).
+        dbc_paths: DBC files to decode CAN frames with (the run folder's, then LOGDIR's, then the
+            config's; the first that defines an id wins).
         chunk_rows: target rows per chunk for readers that stream large files.
         options: per-format options from the configuration (e.g. ``{"csv": {"sample_rate_hz": 1000}}``).
         notices: readers append a :class:`Notice` for data they recovered or skipped.
+        can_decoding: CAN readers append the :class:`CanDecoding` of each log they read to the end.
+        progress: called by :meth:`report_progress` with the fraction (0..1) of the current file read;
+            None: progress is not reported.
     """
 
     dbc_paths: tuple[Path, ...] = ()
     chunk_rows: int = 1_000_000
     options: dict[str, dict[str, Any]] = field(default_factory=dict)
     notices: list[Notice] = field(default_factory=list)
+    can_decoding: list[CanDecoding] = field(default_factory=list)
+    progress: Callable[[float], None] | None = None
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def cached(self, key: str, build: Callable[[], Any]) -> Any:
@@ -79,6 +147,15 @@ class ReadContext:
         if key not in self._cache:
             self._cache[key] = build()
         return self._cache[key]
+
+    def report_progress(self, done: float, total: float) -> None:
+        """Tell how far the reader is in the current file: ``done`` of ``total`` (bytes, records,
+        frames: any unit, the same for both). A no-op unless a ``progress`` callable was given;
+        readers call it at most every ~1 % or every few MB, and with ``done == total`` at the end."""
+        if self.progress is None:
+            return
+        fraction = 1.0 if total <= 0 else min(max(done / total, 0.0), 1.0)
+        self.progress(fraction)
 
 
 @dataclass(frozen=True)

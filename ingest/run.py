@@ -3,14 +3,27 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
+
+from ingest.can.accounting import dbc_table, unmatched_table
 from ingest.errors import IngestError
-from ingest.model import Notice, ReadContext
+from ingest.model import (
+    CAN_DECODING_DBC_STREAM,
+    CAN_DECODING_UNMATCHED_STREAM,
+    CanDecoding,
+    Notice,
+    ReadContext,
+)
 from ingest.registry import SIDE_FILE_SUFFIXES, reader_for, run_entries
-from ingest.writer import SourceInfo, SourceWriter, file_sha256
+from ingest.writer import SourceInfo, SourceWriter, file_sha256, stamp_schema, stream_name, write_table
+
+#: ``progress(file name relative to the run folder, fraction 0..1 of that file read)``
+FileProgress = Callable[[str, float], None]
 
 
 @dataclass(frozen=True)
@@ -29,11 +42,19 @@ class SourceResult:
 
 @dataclass
 class RunIngest:
-    """Result of ingesting one run folder."""
+    """Result of ingesting one run folder.
+
+    Attributes:
+        dbc_files: every DBC the run's CAN logs were decoded with, in the order of precedence.
+        can_decoding: the accounting of each CAN log ingested (also written as the
+            ``can_decoding.dbc`` and ``can_decoding.unmatched`` streams).
+    """
 
     run_id: str
     sources: list[SourceResult] = field(default_factory=list)
     notices: list[Notice] = field(default_factory=list)
+    dbc_files: tuple[Path, ...] = ()
+    can_decoding: list[CanDecoding] = field(default_factory=list)
 
     @property
     def failures(self) -> list[SourceResult]:
@@ -46,16 +67,19 @@ def ingest_run_files(
     staging: Path,
     extra_dbc: tuple[Path, ...] = (),
     options: dict[str, dict[str, Any]] | None = None,
+    progress: FileProgress | None = None,
 ) -> RunIngest:
     """Read every input of ``run_dir`` with its reader and write its streams into ``staging``.
 
     A file that fails leaves no output and is reported; the other files still ingest. DBC files of
-    the run folder (and ``extra_dbc``) decode every CAN log of the run.
+    the run folder, then ``extra_dbc`` (LOGDIR's, the config's), decode every CAN log of the run; a
+    message id the run's own DBC defines is decoded with it. ``progress`` is called with the relative
+    name of the file being read and the fraction read, increasing, 1.0 when the file is done.
     """
     entries = run_entries(run_dir)
-    dbcs = tuple(p for p in entries if p.suffix.lower() in SIDE_FILE_SUFFIXES) + tuple(extra_dbc)
+    dbcs = _unique(tuple(p for p in entries if p.suffix.lower() in SIDE_FILE_SUFFIXES) + tuple(extra_dbc))
     ctx = ReadContext(dbc_paths=dbcs, options=dict(options or {}))
-    result = RunIngest(run_id)
+    result = RunIngest(run_id, dbc_files=dbcs)
     for path in entries:
         relative = path.name if path == run_dir else str(path.relative_to(run_dir))
         if path.suffix.lower() in SIDE_FILE_SUFFIXES:
@@ -65,12 +89,15 @@ def ingest_run_files(
         if reader is None:
             result.sources.append(SourceResult(relative, "skipped", error="no reader knows this file"))
             continue
+        _start_file(ctx, relative, progress)
         started = time.perf_counter()
         sha = file_sha256(path)
         writer = SourceWriter(staging, SourceInfo(path, relative, sha, reader.name, reader.version), run_id)
+        first_notice = len(ctx.notices)
         try:
             for chunk in reader.read(path, ctx):
                 writer.write(chunk)
+            refuse_empty(path, reader.name, writer.rows(), ctx.notices, first_notice)
             rows = writer.commit()
         except Exception as exc:  # one bad file must not stop the others; a library's own error is reported
             writer.abort()
@@ -98,5 +125,76 @@ def ingest_run_files(
                 seconds=time.perf_counter() - started,
             )
         )
+        _finish_file(ctx, writer.source, staging, result)
+    ctx.progress = None
     result.notices.extend(ctx.notices)
     return result
+
+
+def refuse_empty(path: Path, reader: str, rows: dict[str, int], notices: list[Notice], first: int) -> None:
+    """Decide on a file whose streams hold no row at all (``rows``: rows per stream, before publishing).
+
+    When its reader recorded why (notices about ``path`` from index ``first`` of ``notices``: data
+    cut off, damaged or skipped), the file promised rows and yielded none: raises
+    :class:`~ingest.errors.IngestError` naming the file, the reader and those reasons (moved out of
+    ``notices`` into the error). Without such a notice nothing was lost, the file holds no data (an
+    MCAP or bag without messages): it stays ingested with 0 rows and a notice says so.
+    """
+    if any(rows.values()):
+        return
+    own = [n for n in notices[first:] if n.path == path]
+    if not own:
+        notices.append(Notice(path, reader, "the file holds no data: ingested with 0 rows"))
+        return
+    notices[first:] = [n for n in notices[first:] if n.path != path]
+    raise IngestError(path, reader, "no rows could be read: " + "; ".join(n.message for n in own))
+
+
+def _unique(paths: tuple[Path, ...]) -> tuple[Path, ...]:
+    """``paths`` without repeats of one file (the first place it is given is kept)."""
+    seen: set[Path] = set()
+    kept = []
+    for path in paths:
+        key = path.resolve()
+        if key not in seen:
+            seen.add(key)
+            kept.append(path)
+    return tuple(kept)
+
+
+def _start_file(ctx: ReadContext, relative: str, progress: FileProgress | None) -> None:
+    """Point the context's per-file state (progress hook, CAN accounting) at the file ``relative``."""
+    ctx.can_decoding.clear()
+    if progress is None:
+        ctx.progress = None
+        return
+    last = -1.0
+
+    def report(fraction: float) -> None:
+        nonlocal last
+        if fraction > last:
+            last = fraction
+            progress(relative, fraction)
+
+    ctx.progress = report
+
+
+def _finish_file(ctx: ReadContext, source: SourceInfo, staging: Path, result: RunIngest) -> None:
+    """After a file ingested: progress 1.0, and its CAN accounting written and kept in ``result``."""
+    ctx.report_progress(1.0, 1.0)
+    for decoding in ctx.can_decoding:
+        decoding = replace(decoding, source_file=source.relative_name)
+        _write_decoding(staging, source, result.run_id, decoding)
+        result.can_decoding.append(decoding)
+    ctx.can_decoding.clear()
+
+
+def _write_decoding(staging: Path, source: SourceInfo, run_id: str, decoding: CanDecoding) -> None:
+    """``stream=can_decoding.dbc/<source>.parquet`` and ``stream=can_decoding.unmatched/...``."""
+    for stream, table in (
+        (CAN_DECODING_DBC_STREAM, dbc_table(decoding)),
+        (CAN_DECODING_UNMATCHED_STREAM, unmatched_table(decoding)),
+    ):
+        schema = stamp_schema(table.schema, source, run_id, stream)
+        stamped = pa.Table.from_arrays(table.columns, schema=schema)
+        write_table(staging, stream, stream_name(source.relative_name), stamped)

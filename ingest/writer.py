@@ -137,6 +137,10 @@ class SourceWriter:
         current.writer.write_table(table, row_group_size=ROW_GROUP_ROWS)
         current.rows += table.num_rows
 
+    def rows(self) -> dict[str, int]:
+        """Rows written so far per stream (nothing is closed or made visible)."""
+        return {name: item.rows for name, item in self._open.items()}
+
     def commit(self) -> dict[str, int]:
         """Close every stream and move it into place; returns rows per stream."""
         rows = {}

@@ -130,24 +130,29 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _ingest(args: argparse.Namespace) -> int:
+    from ingest.can.accounting import summary_lines
     from pipeline.ingest_stage import ingest_campaign
+    from pipeline.progress import WithinItem
 
     if not args.logdir.is_dir():
         raise UsageError(f"log folder {args.logdir} does not exist")
     started = time.perf_counter()
+    _check_configuration(args.logdir, args.config)  # configuration errors before OUT exists
     with out_lock(args.out, "tirepipe ingest"):
-        outcomes = ingest_campaign(args.logdir, args.out, args.config)
+        outcomes = ingest_campaign(
+            args.logdir, args.out, args.config, lambda i, n, run: WithinItem(f"[ingest {i}/{n}] {run}")
+        )
     failed = config_errors = 0
     for outcome in outcomes:
         sources = outcome.ingest.sources
-        counts = {
-            s: sum(1 for x in sources if x.status == s) for s in ("ingested", "failed", "skipped", "side")
-        }
+        counts = {s: sum(1 for x in sources if x.status == s) for s in ("ingested", "failed", "skipped")}
         rows = sum(n for x in sources for _, n in x.rows)
         print(
             f"  {outcome.run_id:<26} {counts['ingested']} files ingested ({rows} rows), "
-            f"{counts['failed']} failed, {counts['skipped']} skipped, {counts['side']} DBC"
+            f"{counts['failed']} failed, {counts['skipped']} skipped, {len(outcome.ingest.dbc_files)} DBC"
         )
+        for line in summary_lines(outcome.ingest.can_decoding):
+            print(f"    CAN {line}")
         for source in sources:
             if source.status == "failed":
                 failed += 1
@@ -279,6 +284,14 @@ def _view(args: argparse.Namespace) -> int:
     return subprocess.call(command, env=rerun_env())
 
 
+def _check_configuration(logdir: Path, config_path: Path | None) -> None:
+    """Raise the configuration's errors before any worker starts or anything is written to OUT."""
+    from pipeline.config import check_run_folders
+    from pipeline.ingest_stage import campaign_config, run_folders
+
+    check_run_folders(campaign_config(logdir, config_path), [d.name for d in run_folders(logdir)])
+
+
 def _print_summary(summary, what: str, out: Path) -> int:
     """Print the summary of a ``run`` / ``reprocess``; the exit code: 2 when a stage failed on the
     configuration, 1 while any stage failed now or stays quarantined from before, else 0."""
@@ -317,6 +330,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if not args.logdir.is_dir():
         raise UsageError(f"log folder {args.logdir} does not exist")
+    _check_configuration(args.logdir, args.config)
     selection = Selection(stages=STAGES[: STAGES.index(args.until) + 1])
     with open_executor(args.workers, args.scheduler) as executor:
         summary = run_campaign(
@@ -332,6 +346,7 @@ def _reprocess(args: argparse.Namespace) -> int:
     from pipeline.run_stage import run_campaign
 
     logdir, config, selection = reprocess_plan(args.out, args.since, args.stage, args.all)
+    _check_configuration(logdir, config)
     if selection.runs is not None:
         print(f"{len(selection.runs)} runs with logs modified since {args.since}")
     with open_executor(args.workers, args.scheduler) as executor:

@@ -1,28 +1,75 @@
-"""``campaign.toml`` parsed once into frozen dataclasses (CONTRACT.md), with errors that name the key.
+"""``campaign.toml`` parsed once into frozen dataclasses (CONTRACT.md), strictly: every section, key,
+role, option, unit and maneuver is checked when the file is read, and every mistake of the file is
+reported at once in one :class:`ConfigError` (exit code 2), one line per mistake with the file, the
+TOML line (found by searching the text: tomllib keeps no positions), the key and the closest known
+names.
 
 The other packages receive plain values from here, never the parsed file.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import math
 import re
 import tomllib
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from features.tables import FeatureParams
+from ingest import roles, units
 from ingest.calibration import RoleSpec
+from ingest.errors import ConfigurationError
 from pipeline.errors import UsageError
 
-WHEELS = ("FL", "FR", "RL", "RR")
-ROLE_PATTERN = re.compile(r"^(FL|FR|RL|RR|vehicle)\.[A-Za-z0-9_]+$")
-ENCODER_MODES = ("sawtooth", "pulses")
+WHEELS = roles.WHEELS
+SECTIONS = (
+    "campaign",
+    "vehicle",
+    "wheels",
+    "channels",
+    "runs",
+    "can",
+    "ingest",
+    "daq",
+    "features",
+    "recordings",
+)
+CAMPAIGN_KEYS = ("name", "source", "seed", "description")
+VEHICLE_KEYS = ("name", "wheelbase_m", "track_m", "mass_kg", "cg_height_m", "cg_to_front_m", "steering_ratio")
+WHEEL_KEYS = ("radius_m", "tire", "instrumented")
+DAQ_KEYS = ("full_scale_v", "bits", "mains_hz")
+CAN_KEYS = ("dbc",)
+INGEST_KEYS = {"csv": ("sample_rate_hz",), "tdms": ("sample_rate_hz",)}  # read by ingest/readers
+RECORDING_KEYS = ("max_full_rate_s", "decimate_to_hz", "full_rate_windows_s", "events")  # reports/recording
+FEATURE_KEYS = tuple(f.name for f in dataclasses.fields(FeatureParams))
+RUN_KEYS = ("id", "maneuver", "speed_m_s", "pressure_kpa")
+# descriptive keys of a run: kept in RunConfig.extra (some shown in the report), never computed with
+RUN_NUMBER_KEYS = ("daq_rate_hz", "duration_s", "steer_freq_hz", "lateral_g")
+RUN_TEXT_KEYS = ("road_class", "description")
+RUN_LIST_KEYS = ("formats",)
+MANEUVERS = (
+    "standstill",
+    "straight",
+    "steady_state",
+    "sine_steer",
+    "lane_change",
+    "braking",
+    "acceleration",
+    "road",  # driving without a scripted maneuver
+)
 
 
 class ConfigError(UsageError):
-    """campaign.toml is malformed (exit code 2)."""
+    """campaign.toml is malformed (exit code 2); ``problems`` lists each mistake."""
+
+    def __init__(self, message: str, problems: Sequence[str] = ()) -> None:
+        super().__init__(message)
+        self.problems = tuple(problems) or (message,)
 
 
 @dataclass(frozen=True)
@@ -56,7 +103,7 @@ class CampaignConfig:
     ingest_options: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     daq_full_scale_v: float | None = None  # [daq] full_scale_v: the ADC range, for clipping
     daq_mains_hz: float | None = None  # [daq] mains_hz: the hum of the DAQ's power supply
-    features: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [features]
+    features: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [features], floats
     recordings: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [recordings]
 
     def run(self, run_id: str) -> RunConfig:
@@ -65,121 +112,422 @@ class CampaignConfig:
 
 EMPTY_CONFIG = CampaignConfig(None, MappingProxyType({}), MappingProxyType({}), (), MappingProxyType({}))
 
+Part = str | int  # a component of a key path: table or key name, or an array index
 
-def _number(value: Any, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"{key}: expected a finite number, got {value!r}")
+
+def key_name(parts: Sequence[Part]) -> str:
+    """``("channels", "FR.acc_radial", "scale")`` -> ``channels.'FR.acc_radial'.scale``; ints as ``[i]``."""
+    text = ""
+    for part in parts:
+        if isinstance(part, int):
+            text += f"[{part}]"
+        else:
+            name = part if re.fullmatch(r"[A-Za-z0-9_-]+", part) else repr(part)
+            text += f".{name}" if text else name
+    return text
+
+
+def _key_pattern(name: str) -> re.Pattern[str]:
+    """A TOML key or table-header component ``name`` (bare or quoted) followed by ``=``, ``.`` or ``]``."""
+    spellings = [f'"{re.escape(name)}"', f"'{re.escape(name)}'"]
+    if re.fullmatch(r"[A-Za-z0-9_-]+", name):
+        spellings.append(re.escape(name))
+    return re.compile(rf"(?:^|(?<=[\s.{{,\[]))(?:{'|'.join(spellings)})\s*(?:=|\.|\])", re.MULTILINE)
+
+
+def find_line(text: str, parts: Sequence[Part]) -> int | None:
+    """Best-effort 1-based line of the key ``parts`` in the TOML ``text``: each component is searched
+    after the previous one; an index ``i`` after ``runs`` is the i-th ``[[runs]]`` header."""
+    position, line, previous = 0, None, ""
+    for part in parts:
+        if isinstance(part, int):
+            headers = list(re.finditer(rf"^\s*\[\[\s*{re.escape(previous)}\s*\]\]", text, re.MULTILINE))
+            if part < len(headers):
+                position = headers[part].end()
+                line = text.count("\n", 0, headers[part].start()) + 1
+            continue
+        found = _key_pattern(part).search(text, position)
+        if found is None:
+            break
+        position, previous = found.end(), part
+        line = text.count("\n", 0, found.start()) + 1
+    return line
+
+
+def suggestion(name: str, known: Iterable[str]) -> str:
+    """``"; did you mean 'x'?"`` from the known names closest to ``name``, or ``""``."""
+    close = difflib.get_close_matches(name, list(known), n=2, cutoff=0.6)
+    return f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+
+
+@dataclass
+class Problems:
+    """The mistakes found in one file, each with its key and (where found) TOML line."""
+
+    source: Path | None = None
+    text: str = ""
+    lines: list[str] = field(default_factory=list)
+
+    def add(self, parts: Sequence[Part], message: str, where: Sequence[Part] | None = None) -> None:
+        """A mistake at key ``parts``; ``where`` is the key to find the line of, if not ``parts``."""
+        line = find_line(self.text, where if where is not None else parts) if self.text else None
+        place = f"{self.source}" if self.source is not None else ""
+        if line is not None:
+            place = f"{place}:{line}" if place else f"line {line}"
+        self.lines.append(f"{place + ': ' if place else ''}{key_name(parts)}: {message}")
+
+    def unknown(
+        self,
+        parts: Sequence[Part],
+        what: str,
+        known: Sequence[str],
+        name: str = "",
+        listed: str = "",
+        of: str = "",
+    ) -> None:
+        """An unknown ``name`` (default: the last component of ``parts``) among ``known``: "unknown
+        ``what`` 'name' ``of``; did you mean ...? (known: ...)"; ``listed`` describes the known names
+        when they are too many to list."""
+        name = name or str(parts[-1])
+        listed = listed or ", ".join(known)
+        self.add(parts, f"unknown {what} {name!r}{of}{suggestion(name, known)} (known: {listed})")
+
+    def unknown_keys(
+        self, table: dict[str, Any], parts: Sequence[Part], what: str, known: Sequence[str], of: str = ""
+    ) -> None:
+        for name in table:
+            if name not in known:
+                self.unknown((*parts, name), what, known, of=of)
+
+    def raise_if_any(self) -> None:
+        if not self.lines:
+            return
+        if len(self.lines) == 1:
+            raise ConfigError(self.lines[0], self.lines)
+        where = f" in {self.source}" if self.source is not None else ""
+        raise ConfigError(
+            f"{len(self.lines)} configuration errors{where}:\n  " + "\n  ".join(self.lines), self.lines
+        )
+
+
+def _is_number(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+
+
+def _number(p: Problems, table: dict[str, Any], parts: Sequence[Part], name: str, default: Any = None) -> Any:
+    """``table[name]`` as a float (``default`` when absent); a mistake when it is not a finite number."""
+    if name not in table:
+        return default
+    value = table[name]
+    if not _is_number(value):
+        p.add((*parts, name), f"expected a finite number, got {value!r}")
+        return default
     return float(value)
 
 
-def _table(value: Any, key: str) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
+def _positive(p: Problems, table: dict[str, Any], parts: Sequence[Part], name: str) -> float | None:
+    value = _number(p, table, parts, name)
+    if value is not None and value <= 0:
+        p.add((*parts, name), f"expected a positive number, got {value!r}")
+        return None
     return value
 
 
-def _channel_role(role: str, spec: Any) -> RoleSpec:
-    key = f"channels.{role!r}"
-    if not ROLE_PATTERN.match(role):
-        raise ConfigError(f"{key}: a role is '<FL|FR|RL|RR|vehicle>.<name>', got {role!r}")
+def _text(p: Problems, table: dict[str, Any], parts: Sequence[Part], name: str, default: str = "") -> str:
+    value = table.get(name, default)
+    if not isinstance(value, str):
+        p.add((*parts, name), f"expected a string, got {value!r}")
+        return default
+    return value
+
+
+def _table(p: Problems, value: Any, parts: Sequence[Part]) -> dict[str, Any]:
+    """``value`` if it is a table; a mistake (and an empty table) otherwise."""
+    if isinstance(value, dict):
+        return value
+    p.add(parts, f"expected a table, got {type(value).__name__}")
+    return {}
+
+
+# ------------------------------------------------------------------------------------------ sections
+
+
+def _plain_section(
+    p: Problems, document: dict[str, Any], name: str, known: Sequence[str], numbers: Sequence[str] = ()
+) -> dict[str, Any]:
+    """A section of known keys; ``numbers`` must be finite numbers."""
+    table = _table(p, document.get(name, {}), (name,))
+    p.unknown_keys(table, (name,), "key", known, of=f" in [{name}]")
+    for key in numbers:
+        _number(p, table, (name,), key)
+    return table
+
+
+def _wheels(p: Problems, document: dict[str, Any]) -> dict[str, WheelConfig]:
+    wheels = {}
+    for name, spec in _table(p, document.get("wheels", {}), ("wheels",)).items():
+        if name not in WHEELS:
+            p.unknown(("wheels", name), "wheel", WHEELS)
+            continue
+        spec = _table(p, spec, ("wheels", name))
+        p.unknown_keys(spec, ("wheels", name), "key", WHEEL_KEYS, of=" of a wheel")
+        _text(p, spec, ("wheels", name), "tire")
+        instrumented = spec.get("instrumented", True)
+        if not isinstance(instrumented, bool):
+            p.add(("wheels", name, "instrumented"), f"expected true or false, got {instrumented!r}")
+        if "radius_m" not in spec:
+            p.add(("wheels", name, "radius_m"), "missing (the wheel's radius, m)", ("wheels", name))
+            continue
+        radius = _number(p, spec, ("wheels", name), "radius_m")
+        if radius is None:
+            continue
+        if not 0.1 < radius < 2.0:
+            p.add(("wheels", name, "radius_m"), f"{radius} m is not a wheel radius")
+            continue
+        wheels[name] = WheelConfig(name, radius, instrumented is not False)
+    return wheels
+
+
+def _encoder_options(p: Problems, spec: dict[str, Any], parts: Sequence[Part], kind: roles.RoleKind) -> dict:
+    """The options of an encoder role, checked; ``mode`` filled in with the role's default."""
+    options = {k: spec[k] for k in kind.options if k in spec}
+    modes = [m for m, _ in kind.modes]
+    if modes:
+        options.setdefault("mode", kind.default_mode)
+        if options["mode"] not in modes:
+            p.unknown((*parts, "mode"), "mode", modes, name=str(options["mode"]), of=f" of role {kind.kind}")
+    ppr = options.get("ppr")
+    if "ppr" in options and (isinstance(ppr, bool) or not isinstance(ppr, int) or ppr <= 0):
+        p.add((*parts, "ppr"), f"pulses per revolution: expected a positive integer, got {ppr!r}")
+    elif options.get("mode") == "pulses" and "ppr" not in options:
+        p.add((*parts, "ppr"), "a pulse encoder needs its pulses per revolution as an integer", parts)
+    if "full_scale" in options:
+        _positive(p, spec, parts, "full_scale")
+    if "index_channel" in options:
+        if not isinstance(options["index_channel"], str) or not options["index_channel"]:
+            p.add((*parts, "index_channel"), "expected the index counter's channel name as a string")
+        elif options.get("mode") != "pulses":
+            p.add((*parts, "index_channel"), 'an index counter belongs to a pulse encoder (mode = "pulses")')
+    return options
+
+
+def _radius(
+    p: Problems, role: str, kind: roles.RoleKind, unit: str, wheels: dict[str, WheelConfig]
+) -> tuple[float | None, bool]:
+    """The wheel radius the role needs (m, or None) and whether the wheel data it needs is there."""
+    owner = roles.owner_of(role)
+    radius = wheels[owner].radius_m if owner in wheels else None
+    found = units.lookup(unit) if unit else None
+    linear = bool(kind.linear_unit) and found is not None and found.si == kind.linear_unit
+    need = "its contact length" if kind.needs_radius else f"its linear unit {unit!r}" if linear else ""
+    if need and radius is None and owner in WHEELS:
+        p.add(("wheels", owner, "radius_m"), f"missing: role {role} needs it ({need})", ("channels", role))
+        return None, False
+    return (radius if kind.linear_unit else None), True
+
+
+def _role(p: Problems, role: str, spec: Any, wheels: dict[str, WheelConfig]) -> RoleSpec | None:
+    parts = ("channels", role)
+    kind = roles.role_kind(role)
+    if kind is None:
+        p.unknown(parts, "role", roles.known_roles(), listed=roles.summary())
+        return None
     if isinstance(spec, str):
         spec = {"channel": spec}
-    spec = dict(_table(spec, key))
-    channel = spec.pop("channel", None)
+    if not isinstance(spec, dict):
+        p.add(
+            parts, "expected a channel name or a table {channel = ..., scale = ..., offset = ..., unit = ...}"
+        )
+        return None
+    p.unknown_keys(spec, parts, "option", (*roles.SPEC_KEYS, *kind.options), of=f" of role {role}")
+    channel = spec.get("channel")
     if not isinstance(channel, str) or not channel:
-        raise ConfigError(f"{key}.channel: expected the channel name as a string")
-    scale = _number(spec.pop("scale", 1.0), f"{key}.scale")
-    offset = _number(spec.pop("offset", 0.0), f"{key}.offset")
-    unit = spec.pop("unit", "")
-    if not isinstance(unit, str):
-        raise ConfigError(f"{key}.unit: expected a string")
-    if role.endswith(".encoder") or "mode" in spec:
-        mode = spec.get("mode", "sawtooth")
-        if mode not in ENCODER_MODES:
-            raise ConfigError(f"{key}.mode: expected one of {', '.join(ENCODER_MODES)}, got {mode!r}")
-        if mode == "pulses" and not isinstance(spec.get("ppr"), int):
-            raise ConfigError(f"{key}.ppr: a pulse encoder needs its pulses per revolution as an integer")
-        if mode == "sawtooth" and "full_scale" in spec:
-            _number(spec["full_scale"], f"{key}.full_scale")
-    return RoleSpec(role, channel, scale, offset, unit, MappingProxyType(spec))
+        p.add((*parts, "channel"), "expected the channel name as a string", parts)
+        return None
+    scale = _number(p, spec, parts, "scale", 1.0)
+    offset = _number(p, spec, parts, "offset", 0.0)
+    unit = _text(p, spec, parts, "unit")
+    options = _encoder_options(p, spec, parts, kind)
+    radius, complete = _radius(p, role, kind, unit, wheels)
+    if not complete:
+        return None
+    try:
+        roles.conversion(role, scale, offset, unit, options.get("mode"), radius)
+    except ConfigurationError as exc:
+        p.add((*parts, "unit"), exc.reason.removeprefix(f"role {role}: "))
+        return None
+    return RoleSpec(role, channel, scale, offset, unit, MappingProxyType(options), radius)
 
 
-def _run(entry: Any, index: int) -> RunConfig:
-    key = f"runs[{index}]"
-    entry = dict(_table(entry, key))
-    run_id = entry.pop("id", None)
+def _index_roles(p: Problems, specs: list[RoleSpec]) -> list[RoleSpec]:
+    """``<wheel>.encoder_index`` for each encoder's ``index_channel``, unless mapped itself."""
+    mapped = {s.role: s for s in specs}
+    added: dict[str, RoleSpec] = {}
+    for spec in specs:
+        channel = spec.options.get("index_channel")
+        if not channel:
+            continue
+        role = f"{spec.owner}.encoder_index"
+        other = mapped.get(role) or added.get(role)
+        if other is None:
+            added[role] = RoleSpec(role, channel)
+        elif other.channel != channel:
+            p.add(
+                ("channels", spec.role, "index_channel"),
+                f"{channel!r} differs from the channel {other.channel!r} of {role}",
+            )
+    return list(added.values())
+
+
+def _channels(p: Problems, document: dict[str, Any], wheels: dict[str, WheelConfig]) -> tuple[RoleSpec, ...]:
+    table = _table(p, document.get("channels", {}), ("channels",))
+    specs = [s for role, spec in table.items() if (s := _role(p, role, spec, wheels)) is not None]
+    return tuple(specs + _index_roles(p, specs))
+
+
+def _pressures(p: Problems, value: Any, parts: Sequence[Part]) -> dict[str, float]:
+    if not isinstance(value, dict):
+        number = _number(p, {"pressure_kpa": value}, parts, "pressure_kpa")
+        return dict.fromkeys(WHEELS, number) if number is not None else {}
+    pressures = {}
+    for wheel in value:
+        if wheel not in WHEELS:
+            p.unknown((*parts, "pressure_kpa", wheel), "wheel", WHEELS)
+            continue
+        number = _number(p, value, (*parts, "pressure_kpa"), wheel)
+        if number is not None:
+            pressures[wheel] = number
+    return pressures
+
+
+def _descriptive(p: Problems, entry: dict[str, Any], parts: Sequence[Part]) -> dict[str, Any]:
+    for key in RUN_NUMBER_KEYS:
+        _number(p, entry, parts, key)
+    for key in RUN_TEXT_KEYS:
+        _text(p, entry, parts, key)
+    for key in RUN_LIST_KEYS:
+        if key in entry and not (
+            isinstance(entry[key], list) and all(isinstance(v, str) for v in entry[key])
+        ):
+            p.add((*parts, key), f"expected a list of strings, got {entry[key]!r}")
+    return {k: entry[k] for k in (*RUN_NUMBER_KEYS, *RUN_TEXT_KEYS, *RUN_LIST_KEYS) if k in entry}
+
+
+def _run(p: Problems, entry: Any, index: int) -> RunConfig | None:
+    parts = ("runs", index)
+    entry = _table(p, entry, parts)
+    p.unknown_keys(
+        entry, parts, "key of a run", (*RUN_KEYS, *RUN_NUMBER_KEYS, *RUN_TEXT_KEYS, *RUN_LIST_KEYS)
+    )
+    maneuver = _text(p, entry, parts, "maneuver")
+    if maneuver and maneuver not in MANEUVERS:
+        p.unknown((*parts, "maneuver"), "maneuver", MANEUVERS, name=maneuver)
+    speed = _number(p, entry, parts, "speed_m_s")
+    pressures = _pressures(p, entry["pressure_kpa"], parts) if "pressure_kpa" in entry else {}
+    extra = _descriptive(p, entry, parts)
+    run_id = entry.get("id")
     if not isinstance(run_id, str) or not run_id:
-        raise ConfigError(f"{key}.id: every run needs an id (its folder name)")
-    pressure = entry.pop("pressure_kpa", {})
-    if isinstance(pressure, dict):
-        pressures = {w: _number(v, f"{key}.pressure_kpa.{w}") for w, v in pressure.items()}
-        unknown = set(pressures) - set(WHEELS)
-        if unknown:
-            raise ConfigError(f"{key}.pressure_kpa: unknown wheels {sorted(unknown)}")
-    else:
-        pressures = dict.fromkeys(WHEELS, _number(pressure, f"{key}.pressure_kpa"))
-    speed = entry.pop("speed_m_s", None)
-    return RunConfig(
-        run_id=run_id,
-        maneuver=str(entry.pop("maneuver", "")),
-        speed_m_s=None if speed is None else _number(speed, f"{key}.speed_m_s"),
-        pressure_kpa=MappingProxyType(pressures),
-        extra=MappingProxyType(entry),
-    )
+        p.add((*parts, "id"), "every run needs an id (its folder name)", parts)
+        return None
+    return RunConfig(run_id, maneuver, speed, MappingProxyType(pressures), MappingProxyType(extra))
 
 
-def parse_config(document: dict[str, Any], source: Path | None = None) -> CampaignConfig:
-    """Validate a parsed campaign.toml."""
-    wheels = {}
-    for name, spec in _table(document.get("wheels", {}), "wheels").items():
-        if name not in WHEELS:
-            raise ConfigError(f"wheels.{name}: wheels are named {', '.join(WHEELS)}")
-        spec = _table(spec, f"wheels.{name}")
-        if "radius_m" not in spec:
-            raise ConfigError(f"wheels.{name}.radius_m: missing")
-        radius = _number(spec["radius_m"], f"wheels.{name}.radius_m")
-        if not 0.1 < radius < 2.0:
-            raise ConfigError(f"wheels.{name}.radius_m: {radius} m is not a wheel radius")
-        wheels[name] = WheelConfig(name, radius, bool(spec.get("instrumented", True)))
-    channels = tuple(
-        _channel_role(role, spec) for role, spec in _table(document.get("channels", {}), "channels").items()
-    )
-    runs_list = document.get("runs", [])
-    if not isinstance(runs_list, list):
-        raise ConfigError("runs: expected an array of tables ([[runs]])")
-    runs = {}
-    for index, entry in enumerate(runs_list):
-        run = _run(entry, index)
+def _runs(p: Problems, document: dict[str, Any]) -> dict[str, RunConfig]:
+    entries = document.get("runs", [])
+    if not isinstance(entries, list):
+        p.add(("runs",), "expected an array of tables ([[runs]])")
+        return {}
+    runs: dict[str, RunConfig] = {}
+    for index, entry in enumerate(entries):
+        run = _run(p, entry, index)
+        if run is None:
+            continue
         if run.run_id in runs:
-            raise ConfigError(f"runs[{index}].id: run {run.run_id!r} is listed twice")
+            p.add(("runs", index, "id"), f"run {run.run_id!r} is listed twice")
         runs[run.run_id] = run
-    can = _table(document.get("can", {}), "can")
+    return runs
+
+
+def _dbc_files(p: Problems, document: dict[str, Any], source: Path | None) -> tuple[Path, ...]:
+    can = _plain_section(p, document, "can", CAN_KEYS)
     dbc = can.get("dbc", [])
-    if isinstance(dbc, str):
-        dbc = [dbc]
+    dbc = [dbc] if isinstance(dbc, str) else dbc
+    if not isinstance(dbc, list) or not all(isinstance(d, str) for d in dbc):
+        p.add(("can", "dbc"), f"expected a DBC path or a list of paths, got {dbc!r}")
+        return ()
     base = source.parent if source is not None else Path.cwd()
-    dbc_files = tuple((base / str(p)).resolve() for p in dbc)
-    for path in dbc_files:
+    files = tuple((base / d).resolve() for d in dbc)
+    for path in files:
         if not path.is_file():
-            raise ConfigError(f"can.dbc: {path} does not exist")
-    options = _table(document.get("ingest", {}), "ingest")
-    daq = _table(document.get("daq", {}), "daq")
-    full_scale = daq.get("full_scale_v")
-    features = _table(document.get("features", {}), "features")
-    for key, value in features.items():
-        _number(value, f"features.{key}")
+            p.add(("can", "dbc"), f"{path} does not exist")
+    return files
+
+
+def _ingest_options(p: Problems, document: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    table = _plain_section(p, document, "ingest", tuple(INGEST_KEYS))
+    options = {}
+    for fmt, known in INGEST_KEYS.items():
+        if fmt in table:
+            sub = _table(p, table[fmt], ("ingest", fmt))
+            p.unknown_keys(sub, ("ingest", fmt), "option", known, of=f" in [ingest.{fmt}]")
+            _positive(p, sub, ("ingest", fmt), "sample_rate_hz")
+            options[fmt] = dict(sub)
+    return options
+
+
+def _features(p: Problems, document: dict[str, Any]) -> dict[str, float]:
+    table = _plain_section(p, document, "features", FEATURE_KEYS, FEATURE_KEYS)
+    return {k: float(v) for k, v in table.items() if k in FEATURE_KEYS and _is_number(v)}
+
+
+def _recordings(p: Problems, document: dict[str, Any]) -> dict[str, Any]:
+    """``[recordings]``, its values checked by the function that reads them (``recording_options``)."""
+    table = _plain_section(p, document, "recordings", RECORDING_KEYS)
+    known = {k: v for k, v in table.items() if k in RECORDING_KEYS}
+    if known:
+        from reports.recording import recording_options  # rerun is imported only when needed
+
+        try:
+            recording_options(known)
+        except (TypeError, ValueError) as exc:
+            p.add(("recordings",), str(exc))
+    return table
+
+
+def parse_config(document: dict[str, Any], source: Path | None = None, text: str = "") -> CampaignConfig:
+    """Validate a parsed campaign.toml (``text``: the file's text, for line numbers); ConfigError
+    listing every mistake."""
+    p = Problems(source, text)
+    for name in document:
+        if name not in SECTIONS:
+            p.unknown((name,), "section", SECTIONS)
+    _plain_section(p, document, "campaign", CAMPAIGN_KEYS)
+    vehicle = _plain_section(p, document, "vehicle", VEHICLE_KEYS, VEHICLE_KEYS[1:])
+    _text(p, vehicle, ("vehicle",), "name")
+    wheels = _wheels(p, document)
+    channels = _channels(p, document, wheels)
+    runs = _runs(p, document)
+    dbc_files = _dbc_files(p, document, source)
+    options = _ingest_options(p, document)
+    daq = _plain_section(p, document, "daq", DAQ_KEYS)
+    full_scale = _positive(p, daq, ("daq",), "full_scale_v")
+    mains = _positive(p, daq, ("daq",), "mains_hz")
+    _positive(p, daq, ("daq",), "bits")
+    features = _features(p, document)
+    recordings = _recordings(p, document)
+    p.raise_if_any()
     return CampaignConfig(
         source=source,
-        vehicle=MappingProxyType(_table(document.get("vehicle", {}), "vehicle")),
+        vehicle=MappingProxyType(vehicle),
         wheels=MappingProxyType(wheels),
         channels=channels,
         runs=MappingProxyType(runs),
         dbc_files=dbc_files,
-        ingest_options=MappingProxyType({k: dict(_table(v, f"ingest.{k}")) for k, v in options.items()}),
-        daq_full_scale_v=None if full_scale is None else _number(full_scale, "daq.full_scale_v"),
-        daq_mains_hz=None if daq.get("mains_hz") is None else _number(daq["mains_hz"], "daq.mains_hz"),
+        ingest_options=MappingProxyType(options),
+        daq_full_scale_v=full_scale,
+        daq_mains_hz=mains,
         features=MappingProxyType(features),
-        recordings=MappingProxyType(_table(document.get("recordings", {}), "recordings")),
+        recordings=MappingProxyType(recordings),
     )
 
 
@@ -190,10 +538,25 @@ def load_config(path: Path, required: bool = True) -> CampaignConfig:
             raise ConfigError(f"configuration file {path} does not exist")
         return EMPTY_CONFIG
     try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        document = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    try:
-        return parse_config(document, path)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from exc
+    return parse_config(document, path, text)
+
+
+def check_run_folders(config: CampaignConfig, run_ids: Sequence[str]) -> None:
+    """ConfigError listing every ``[[runs]] id`` of ``config`` that is not among ``run_ids`` (the run
+    folders of the log folder), each with the closest folder names."""
+    text = ""
+    if config.source is not None and config.source.is_file():
+        text = config.source.read_text(encoding="utf-8")
+    p = Problems(config.source, text)
+    folders = set(run_ids)
+    for index, run_id in enumerate(config.runs):
+        if run_id not in folders:
+            p.add(
+                ("runs", index, "id"),
+                f"run {run_id!r} has no folder in the log folder{suggestion(run_id, run_ids)}",
+            )
+    p.raise_if_any()

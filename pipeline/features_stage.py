@@ -50,21 +50,19 @@ class RunFeatures:
 
 
 def feature_params(config: CampaignConfig) -> FeatureParams:
-    """``[features]`` of campaign.toml as :class:`FeatureParams` (unknown keys are an error)."""
-    document = dict(config.features)
-    known = {f.name for f in dataclasses.fields(FeatureParams)}
-    unknown = set(document) - known
-    if unknown:
-        raise ConfigError(f"features: unknown keys {sorted(unknown)}; known: {sorted(known)}")
-    return FeatureParams(**{k: float(v) for k, v in document.items()})
+    """``[features]`` of campaign.toml as :class:`FeatureParams` (its keys and values were checked
+    when the file was parsed: ``pipeline.config``)."""
+    return dataclasses.replace(FeatureParams(), **config.features)
 
 
 def _clip_levels(config: CampaignConfig, wheel: str) -> dict[str, float | None]:
+    """The DAQ full scale (V) of each axis of ``wheel`` in m/s^2, through the role's V -> SI factor;
+    None where the full scale or the role is unknown."""
     full_scale = config.daq_full_scale_v
     levels: dict[str, float | None] = {}
     for axis, kind in AXES.items():
         spec = next((c for c in config.channels if c.role == f"{wheel}.{kind}"), None)
-        levels[axis] = abs(full_scale * spec.scale) if (spec and full_scale) else None
+        levels[axis] = abs(full_scale * spec.si_scale) if (spec and full_scale) else None
     return levels
 
 

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ingest.calibration import RolesResult, build_roles
-from ingest.run import RunIngest, ingest_run_files
+from ingest.registry import SIDE_FILE_SUFFIXES
+from ingest.run import FileProgress, RunIngest, ingest_run_files
 from ingest.writer import publish_run, staging_folder
 from pipeline.config import CampaignConfig, load_config
 
@@ -32,23 +35,57 @@ def run_folders(logdir: Path) -> list[Path]:
     return folders
 
 
+def logdir_dbc_files(logdir: Path) -> tuple[Path, ...]:
+    """The DBC files at the top of LOGDIR, beside the run folders, sorted by name (absolute paths):
+    they decode the CAN logs of every run. None when LOGDIR is itself the one run (a folder of loose
+    files, see :func:`run_folders`): its DBCs are then that run's own."""
+    logdir = Path(logdir)
+    if not logdir.is_dir() or run_folders(logdir) == [logdir]:
+        return ()
+    return tuple(
+        p.resolve()
+        for p in sorted(logdir.iterdir())
+        if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in SIDE_FILE_SUFFIXES
+    )
+
+
 def campaign_config(logdir: Path, config_path: Path | None) -> CampaignConfig:
-    """``--config`` if given (it must exist), else ``LOGDIR/campaign.toml`` if present."""
+    """``--config`` if given (it must exist), else ``LOGDIR/campaign.toml`` if present.
+
+    Its ``dbc_files`` are the DBC files at the top of LOGDIR (:func:`logdir_dbc_files`) followed by
+    those of ``[can] dbc``: with each run folder's own DBCs first, that is the order in which the DBCs
+    decode a run (the first that defines an id wins), and every one of them is an input of every
+    run's ingest fingerprint (``stage_inputs.ingest_files``).
+    """
     if config_path is not None:
-        return load_config(config_path, required=True)
-    return load_config(logdir / CONFIG_FILE, required=False)
+        config = load_config(config_path, required=True)
+    else:
+        config = load_config(logdir / CONFIG_FILE, required=False)
+    top = logdir_dbc_files(logdir)
+    if not top:
+        return config
+    configured = tuple(p for p in config.dbc_files if p.resolve() not in top)
+    return dataclasses.replace(config, dbc_files=top + configured)
 
 
-def ingest_one_run(run_dir: Path, out: Path, config: CampaignConfig) -> RunOutcome:
-    """Ingest one run folder into a staging folder, add its roles, publish it."""
+def ingest_one_run(
+    run_dir: Path, out: Path, config: CampaignConfig, progress: FileProgress | None = None
+) -> RunOutcome:
+    """Ingest one run folder into a staging folder, add its roles, publish it.
+
+    ``progress(file, fraction)`` is told how far the reading of each file of the run is.
+    """
     ingested = out / "ingested"
     run_id = run_dir.name
     staging = staging_folder(ingested, run_id)
     options = {k: dict(v) for k, v in config.ingest_options.items()}
-    result = ingest_run_files(run_dir, run_id, staging, config.dbc_files, options)
+    result = ingest_run_files(run_dir, run_id, staging, config.dbc_files, options, progress)
     outcome = RunOutcome(run_id, result)
     if config.channels:
         outcome.roles = build_roles(staging, config.channels)
+    if outcome.roles.errors:  # a role's channel is wrong: a configuration error, nothing published
+        shutil.rmtree(staging, ignore_errors=True)
+        return outcome
     publish_run(staging, ingested, run_id)
     return outcome
 
@@ -71,10 +108,22 @@ def keep_sources(logdir: Path, out: Path, config_path: Path | None = None) -> No
     os.replace(tmp, out / SOURCES_FILE)
 
 
-def ingest_campaign(logdir: Path, out: Path, config_path: Path | None = None) -> list[RunOutcome]:
-    """Ingest every run of ``logdir`` into ``out``; a failing file never stops the others."""
+def ingest_campaign(
+    logdir: Path,
+    out: Path,
+    config_path: Path | None = None,
+    progress: Callable[[int, int, str], FileProgress] | None = None,
+) -> list[RunOutcome]:
+    """Ingest every run of ``logdir`` into ``out``; a failing file never stops the others.
+
+    ``progress(i, n, run)`` gives the callback told how far each file of the i-th of n runs is read.
+    """
     config = campaign_config(logdir, config_path)
     out.mkdir(parents=True, exist_ok=True)
     keep_config(config, out)
     keep_sources(logdir, out, config_path)
-    return [ingest_one_run(run_dir, out, config) for run_dir in run_folders(logdir)]
+    folders = run_folders(logdir)
+    return [
+        ingest_one_run(d, out, config, None if progress is None else progress(i, len(folders), d.name))
+        for i, d in enumerate(folders, 1)
+    ]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import shutil
 import sys
+import time
+from collections.abc import Callable
 from typing import TextIO
 
 STAGE_ORDER = ("ingest", "features", "report")
@@ -73,3 +75,41 @@ class Silent(Progress):
 
     def done(self, stage: str, item: str, what: str) -> None:
         self.counts[stage] = self.counts.get(stage, 0) + 1
+
+
+class WithinItem:
+    """Progress inside one long item (a big file being ingested), called as ``(what, fraction)``.
+
+    Prints ``[stage i/n] item: what NN%`` at most once every ``interval_s`` and nothing at all for an
+    item done within the first interval, so short files stay quiet. On a terminal the line goes
+    through ``tqdm.write``, above the stage bars. Works in any process: a worker prints to its own
+    stderr.
+    """
+
+    def __init__(
+        self,
+        label: str,
+        stream: TextIO | None = None,
+        interval_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self.interval_s = interval_s
+        self.clock = clock
+        self.last = clock()
+        self.lines = 0
+
+    def __call__(self, what: str, fraction: float) -> None:
+        now = self.clock()
+        if now - self.last < self.interval_s:
+            return
+        self.last = now
+        line = f"{self.label}: {what} {min(max(fraction, 0.0), 1.0) * 100:.0f}%"
+        self.lines += 1
+        if self.stream.isatty():
+            from tqdm import tqdm
+
+            tqdm.write(line, file=self.stream)
+        else:
+            print(line, file=self.stream, flush=True)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline import manifest as mf
+from pipeline.config import check_run_folders
 from pipeline.executors import SerialExecutor, slots
 from pipeline.ingest_stage import (
     CONFIG_FILE,
@@ -152,6 +153,7 @@ class _Runner:
         self.wanted: set[str] = set()
         self.campaign_started = False
         self.results: list[StageResult] = []
+        self.position: dict[str, str] = {}  # run -> "i/n", its place in the ingest order
 
     def _add(self, result: StageResult) -> None:
         self.results.append(result)
@@ -202,7 +204,8 @@ class _Runner:
             self._skip(run, ("ingest",), f"not selected, stale: {why}" if why else "not selected")
             return
         config = self.campaign.config
-        if not self._decide(run, "ingest", fingerprint, why, ingest_task, run_dir, self.out, config):
+        label = "" if isinstance(self.progress, Silent) else f"[ingest {self.position[run]}] {run}"
+        if not self._decide(run, "ingest", fingerprint, why, ingest_task, run_dir, self.out, config, label):
             self.settled[run] = None
 
     def _noise_ready(self) -> bool:
@@ -317,6 +320,7 @@ class _Runner:
     def run(self, folders: list[Path]) -> None:
         folders = sorted(folders, key=lambda d: d.name != self.noise)  # every features waits for it
         self.wanted = {d.name for d in folders}
+        self.position = {d.name: f"{i}/{len(folders)}" for i, d in enumerate(folders, 1)}
         for stage in ("ingest", "features", "report"):
             self.progress.add(stage, len(folders))
         self.progress.add("report", 1)
@@ -406,6 +410,7 @@ def run_campaign(
     summary = RunSummary()
     folders = run_folders(logdir)
     runs = [d.name for d in folders]
+    check_run_folders(campaign.config, runs)  # before anything is written to OUT
     with out_lock(out, f"tirepipe run {logdir}"), mf.open_manifest(out) as manifest:
         clean_leftovers(out)
         if campaign.config.source is not None and _differs(campaign.config.source, out / CONFIG_FILE):

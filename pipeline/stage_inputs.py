@@ -44,6 +44,9 @@ def noise_run(campaign: LoadedCampaign, runs: list[str]) -> str | None:
 
 
 def ingest_files(run_dir: Path, config: CampaignConfig) -> dict[str, Path]:
+    """The inputs of a run's ingest: the files of its folder, and every DBC of ``config.dbc_files``
+    (``dbc:<path>``): those at the top of LOGDIR and those of ``[can] dbc``, see
+    ``ingest_stage.campaign_config``; editing any of them re-ingests every run."""
     files: dict[str, Path] = {}
     for entry in run_entries(run_dir):
         if entry.is_dir():  # a ROS 2 bag folder

@@ -59,15 +59,17 @@ def _timed(work) -> TaskOutcome:
 
 
 def ingest_task(
-    run_dir: Path, out: Path, config: CampaignConfig, expected_version: str | None = None
+    run_dir: Path, out: Path, config: CampaignConfig, label: str = "", expected_version: str | None = None
 ) -> TaskOutcome:
-    """Ingest one run folder into ``OUT/ingested/run=<run>/``."""
+    """Ingest one run folder into ``OUT/ingested/run=<run>/``; a file that takes long prints its
+    progress to this process's stderr, headed ``label`` (``[ingest i/n] run``; empty: silent)."""
     _check_code("ingest", expected_version)
 
     def work() -> str:
         from pipeline.ingest_stage import ingest_one_run
+        from pipeline.progress import WithinItem
 
-        outcome = ingest_one_run(run_dir, out, config)
+        outcome = ingest_one_run(run_dir, out, config, WithinItem(label) if label else None)
         errors = [f"{CONFIGURATION_ERROR}{e.reason}" for e in outcome.roles.errors]  # first: exit code 2
         errors += [s.error or f"{s.relative_name} failed" for s in outcome.ingest.failures]
         return "; ".join(errors)

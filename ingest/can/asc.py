@@ -31,6 +31,7 @@ import numpy as np
 import pyarrow as pa
 
 from ingest.can.frames import (
+    Progress,
     Tokens,
     byte_run_length,
     describe_lines,
@@ -536,17 +537,22 @@ def _block_frames(block: bytes, first_line: int, header: AscHeader, state: _Stat
 
 
 def read_asc(
-    path: Path, notify: Notify, reader: str = "asc", block_bytes: int = 8 << 20
+    path: Path,
+    notify: Notify,
+    reader: str = "asc",
+    block_bytes: int = 8 << 20,
+    progress: Progress | None = None,
 ) -> Iterator[pa.Table]:
     """The frames of an ASC file as ``can_raw`` tables (one per block of lines), in line order.
 
     Unparseable lines are skipped and listed through ``notify``;
-    :class:`~ingest.errors.CorruptRecord` when lines are damaged and none holds a frame.
+    :class:`~ingest.errors.CorruptRecord` when lines are damaged and none holds a frame. ``progress``
+    is told the bytes parsed of the file size after each block of ``block_bytes``.
     """
     header = read_asc_header(path)
     state = _State()
     held: list[pa.Table] = []
-    for block, first_line, _offset in iter_line_blocks(path, block_bytes):
+    for block, first_line, _offset in iter_line_blocks(path, block_bytes, progress):
         table = _block_frames(block, first_line, header, state)
         if table is None:
             continue

@@ -3,7 +3,8 @@
 A BLF file is a 144-byte ``LOGG`` header (start time as a UTC SYSTEMTIME) followed by top-level
 ``LOBJ`` objects, nearly all of them LOG_CONTAINERs (type 10) holding zlib-compressed (method 2) or
 stored (method 0) bytes. The uncompressed bytes of consecutive containers form one stream of
-``LOBJ`` objects (an object may straddle two containers), each padded by ``object size % 4`` bytes.
+``LOBJ`` objects (an object may straddle two containers), each padded by ``object size % 4`` bytes,
+except where the next object starts right at its end (Vector writes CAN FD objects unpadded).
 
 The parser loops in Python over the containers only (128 KiB each). Within the uncompressed stream
 it finds every ``LOBJ`` signature with numpy, checks that the signatures form one chain of
@@ -11,6 +12,9 @@ it finds every ``LOBJ`` signature with numpy, checks that the signatures form on
 when payload bytes happen to spell ``LOBJ``) and then reads the fields of all objects of a type
 at once by fancy indexing. Object types read: CAN_MESSAGE (1), CAN_MESSAGE2 (86), CAN_FD_MESSAGE
 (100), CAN_FD_MESSAGE_64 (101), CAN_ERROR_EXT (73) and CAN_ERROR (2); others are counted and skipped.
+A payload is read whole wherever the object's header size and layout put it; a frame whose object
+holds fewer bytes than its DLC or valid-length field says keeps the bytes present and is counted
+in a notice, by type and length.
 
 Times: object timestamps are 10 µs (object flag 1) or 1 ns (flag 2) ticks since the header's start
 time. With a valid start time, ``time_ns`` is Unix epoch ns; without one (all-zero SYSTEMTIME) it is
@@ -30,7 +34,14 @@ import numpy as np
 import pyarrow as pa
 from isal import isal_zlib as zlib  # ISA-L inflate: same API as zlib, about 10x faster
 
-from ingest.can.frames import first_time_ns, frames_table, gather_ranges, shift_time
+from ingest.can.frames import (
+    Progress,
+    dlc_to_length,
+    first_time_ns,
+    frames_table,
+    gather_ranges,
+    shift_time,
+)
 from ingest.errors import CorruptRecord, TruncatedFile, UnsupportedFile
 
 MAGIC = b"LOGG"
@@ -57,6 +68,10 @@ _MIN_BODY = {
     CAN_ERROR_EXT: 32,
     CAN_ERROR: 4,
 }
+
+#: The same, indexed by object type (0 for the types not read).
+_MIN_BODY_BY_TYPE = np.zeros(max(FRAME_TYPES) + 1, dtype=np.int64)
+_MIN_BODY_BY_TYPE[list(_MIN_BODY)] = list(_MIN_BODY.values())
 
 _EXTENDED_FLAG = 0x80000000
 _ID_MASK = 0x1FFFFFFF
@@ -144,6 +159,18 @@ class _Fields:
                 out[hit] = self._view(dtype, k)[index[hit]]
         return out
 
+    def u8(self, pos: np.ndarray) -> np.ndarray:
+        """The byte at each offset ``pos``, uint32."""
+        return self.a[pos].astype(np.uint32)
+
+    def u16(self, pos: np.ndarray) -> np.ndarray:
+        """The little-endian uint16 at each offset ``pos``, uint32."""
+        return self.read(pos, "<u2").astype(np.uint32)
+
+    def u32(self, pos: np.ndarray) -> np.ndarray:
+        """The little-endian uint32 at each offset ``pos``."""
+        return self.read(pos, "<u4")
+
     def payloads(self, start: np.ndarray, length: np.ndarray) -> np.ndarray:
         """``length[i]`` bytes from each ``start[i]``, concatenated."""
         if len(length) and int(length.max()) <= 8 and int(start.max()) + 8 <= len(self.buf):
@@ -154,21 +181,44 @@ class _Fields:
 
 @dataclass
 class _Stats:
-    """Running counts of one file's objects."""
+    """Running counts of one file's objects.
+
+    ``cut`` counts the data frames whose payload is shorter than their DLC / valid-length field says,
+    by (object type, bytes kept, bytes expected, whether the object ends before its valid length).
+    """
 
     skipped: Counter[int] = field(default_factory=Counter)
     malformed: Counter[int] = field(default_factory=Counter)
-    short_fd64: int = 0
+    cut: Counter[tuple[int, int, int, bool]] = field(default_factory=Counter)
     frames: int = 0
+    read_bytes: int = 0  # file offset up to which the objects are read, bytes
+
+
+def _successors(cand: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """Offset of the object after each object at ``cand`` (sizes ``size``), bytes.
+
+    An object is padded with ``size % 4`` bytes, except where the next signature starts right at
+    its end: Vector's binlog writes CAN_FD_MESSAGE (100) and CAN_FD_MESSAGE_64 (101) objects without
+    padding (vector_blf reads them so), python-can pads every object. Padding of 1-3 bytes cannot
+    spell a signature at the object's end, so the two cases never mix up.
+    """
+    end = cand + size
+    pad = size & 3
+    nxt = end + pad
+    odd = np.flatnonzero(pad)
+    if len(odd):
+        flush = odd[np.isin(end[odd], cand)]
+        nxt[flush] = end[flush]
+    return nxt
 
 
 def _chain(fields: _Fields, final: bool) -> tuple[np.ndarray, int, int | None]:
     """Offsets of the complete objects of the buffer, bytes consumed, and the offset of a broken header.
 
-    The buffer starts at an object. Objects whose padding is not yet in it stay unconsumed unless
-    ``final``.
+    The buffer starts at an object. Objects whose end (with its padding, when ``size % 4`` leaves
+    it open whether there is any) is not yet in it stay unconsumed unless ``final``.
     """
-    buf, a = fields.buf, fields.a
+    a = fields.a
     n = len(a)
     if n < 16:
         return np.zeros(0, dtype=np.int64), 0, None
@@ -176,14 +226,24 @@ def _chain(fields: _Fields, final: bool) -> tuple[np.ndarray, int, int | None]:
     cand = cand[(a[cand + 1] == 0x4F) & (a[cand + 2] == 0x42) & (a[cand + 3] == 0x4A)].astype(np.int64)
     if len(cand) and cand[0] == 0:
         size = fields.read(cand + 8, "<u4").astype(np.int64)
-        nxt = cand + size + size % 4
+        nxt = _successors(cand, size)
         if bool(np.all(nxt[:-1] == cand[1:])) and bool(np.all(size >= 16)):
-            complete = (cand + size <= n) if final else (nxt <= n)
+            if final:
+                complete = cand + size <= n
+            else:
+                complete = nxt <= n
+                complete[-1] &= size[-1] % 4 == 0  # its padding is decided by the next container
             count = len(cand) if complete.all() else int(np.argmin(complete))
             consumed = int(nxt[count - 1]) if count else 0
             if count == len(cand) and n - consumed >= 16:
                 return cand[:count], consumed, consumed
             return cand[:count], min(consumed, n), None
+    return _walk(fields.buf, final)
+
+
+def _walk(buf: bytes, final: bool) -> tuple[np.ndarray, int, int | None]:
+    """:func:`_chain` by reading one object header after the other (payload bytes spell ``LOBJ``)."""
+    n = len(buf)
     offsets: list[int] = []
     pos = 0
     while pos + 16 <= n:
@@ -192,12 +252,206 @@ def _chain(fields: _Fields, final: bool) -> tuple[np.ndarray, int, int | None]:
         size = OBJECT_BASE.unpack_from(buf, pos)[3]
         if size < 16:
             return np.array(offsets, dtype=np.int64), pos, pos
-        step = size + size % 4
-        if pos + (size if final else step) > n:
+        end = pos + size
+        if end > n or (not final and size % 4 and end + 4 > n):
+            break
+        step = size if buf[end : end + 4] == OBJECT_MAGIC else size + size % 4
+        if not final and end + (step - size) > n:
             break
         offsets.append(pos)
         pos += step
     return np.array(offsets, dtype=np.int64), min(pos, n), None
+
+
+@dataclass
+class _Columns:
+    """The ``can_raw`` fields of one batch of frame objects, filled type by type.
+
+    Attributes:
+        data_start: offset of each payload in the uncompressed stream, bytes.
+        data_len: payload bytes read (what the object holds of it).
+        expected: payload bytes the frame's DLC or valid-length field says, the larger (data frames;
+            0 for remote and error frames, which are never counted as cut short).
+        object_short: the object ends before the bytes of its valid-length field.
+    """
+
+    channel: np.ndarray
+    raw_id: np.ndarray
+    dlc: np.ndarray
+    remote: np.ndarray
+    is_fd: np.ndarray
+    is_error: np.ndarray
+    data_start: np.ndarray
+    data_len: np.ndarray
+    expected: np.ndarray
+    object_short: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Bodies:
+    """Object bodies of one frame type: offsets in the stream, lengths and header sizes, bytes;
+    ``sel`` picks their rows of the batch (a slice when the whole batch is of this type)."""
+
+    sel: np.ndarray | slice
+    start: np.ndarray
+    length: np.ndarray
+    header_size: np.ndarray
+
+
+def _dlc_length(dlc: np.ndarray, fd: np.ndarray) -> np.ndarray:
+    """Payload bytes a DLC code stands for: the CAN FD table for FD frames, at most 8 for classic CAN."""
+    return np.where(fd, dlc_to_length(dlc), np.minimum(dlc, 8))
+
+
+def _classic(fields: _Fields, cols: _Columns, b: _Bodies) -> None:
+    """CAN_MESSAGE / CAN_MESSAGE2: channel u16, flags u8, dlc u8, id u32, data[8] (then, for type 86,
+    frame length and bit count)."""
+    cols.remote[b.sel] = (fields.u8(b.start + 2) & 0x80) != 0
+    cols.data_len[b.sel] = cols.expected[b.sel] = np.minimum(cols.dlc[b.sel], 8)
+
+
+def _fd(fields: _Fields, cols: _Columns, b: _Bodies) -> None:
+    """CAN_FD_MESSAGE: channel u16, flags u8, dlc u8, id u32, frame length u32, arbitration bit count
+    u8, FD flags u8 (bit 0 EDL), validDataBytes u8, 5 reserved, data[validDataBytes] (Vector's binlog
+    writes all 64, vector_blf the valid ones), 4 reserved. An FD frame (EDL) is never remote."""
+    edl = (fields.u8(b.start + 13) & 0x1) != 0
+    want = np.minimum(fields.u8(b.start + 14), 64)
+    cols.is_fd[b.sel] = edl
+    cols.remote[b.sel] = ((fields.u8(b.start + 2) & 0x80) != 0) & ~edl
+    cols.data_start[b.sel] = b.start + 20
+    cols.data_len[b.sel] = np.minimum(want, b.length - 20)
+    cols.expected[b.sel] = np.maximum(want, _dlc_length(cols.dlc[b.sel], edl))
+    cols.object_short[b.sel] = want > b.length - 20
+
+
+def _fd64(fields: _Fields, cols: _Columns, b: _Bodies) -> None:
+    """CAN_FD_MESSAGE_64 (Vector's VBLCANFDMessage64, vector_blf's CanFdMessage64): channel u8, dlc u8,
+    validDataBytes u8, txCount u8, id u32, frame length u32, flags u32 (0x10 remote, 0x1000 EDL),
+    4 x u32 bit timings, bit count u16, dir u8, extDataOffset u8, crc u32 -- 40 bytes -- then the
+    data, validDataBytes long, then optional extended frame data (8 bytes) at extDataOffset, counted
+    from the object's start.
+
+    The payload is the validDataBytes bytes after the fixed part whenever the object holds them (as
+    vector_blf and binlog read it, whatever extDataOffset says); only an object too short for them
+    ends its payload at a plausible extDataOffset, so that extended data never pass for payload.
+    """
+    dlc = fields.u8(b.start + 1)
+    flags = fields.u32(b.start + 12)
+    edl = (flags & 0x1000) != 0
+    want = np.minimum(fields.u8(b.start + 2), 64)
+    short = want > b.length - 40
+    kept = want
+    if short.any():
+        s = np.flatnonzero(short)
+        ext = fields.u8(b.start[s] + 35) - b.header_size[s]
+        has_ext = (ext >= 40) & (ext + 8 <= b.length[s])
+        kept = want.copy()
+        kept[s] = np.minimum(want[s], np.where(has_ext, ext, b.length[s]) - 40)
+    cols.channel[b.sel] = fields.u8(b.start)
+    cols.dlc[b.sel] = dlc
+    cols.is_fd[b.sel] = edl
+    cols.remote[b.sel] = ((flags & 0x0010) != 0) & ~edl
+    cols.data_start[b.sel] = b.start + 40
+    cols.data_len[b.sel] = kept
+    cols.expected[b.sel] = np.maximum(want, _dlc_length(dlc, edl))
+    cols.object_short[b.sel] = short
+
+
+def _error_ext(fields: _Fields, cols: _Columns, b: _Bodies) -> None:
+    """CAN_ERROR_EXT: channel u16, length u16, flags u32, ecc u8, position u8, dlc u8, 1 reserved,
+    frame length u32, id u32, extended flags u16, 2 reserved, data[8]."""
+    cols.is_error[b.sel] = True
+    cols.dlc[b.sel] = fields.u8(b.start + 10)
+    cols.raw_id[b.sel] = fields.u32(b.start + 16)
+    cols.data_start[b.sel] = b.start + 24
+    cols.data_len[b.sel] = np.minimum(cols.dlc[b.sel], 8)
+
+
+def _error(_fields: _Fields, cols: _Columns, b: _Bodies) -> None:
+    """CAN_ERROR: channel u16, length u16; no identifier and no data."""
+    cols.is_error[b.sel] = True
+    cols.raw_id[b.sel] = 0
+    cols.dlc[b.sel] = 0
+
+
+_DECODERS: tuple[tuple[tuple[int, ...], Callable[[_Fields, _Columns, _Bodies], None]], ...] = (
+    ((CAN_MESSAGE, CAN_MESSAGE2), _classic),
+    ((CAN_FD_MESSAGE,), _fd),
+    ((CAN_FD_MESSAGE_64,), _fd64),
+    ((CAN_ERROR_EXT,), _error_ext),
+    ((CAN_ERROR,), _error),
+)
+
+
+def _frame_objects(
+    fields: _Fields, obj: np.ndarray, stats: _Stats
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Offsets, header sizes, body lengths and types of the well-formed frame objects among ``obj``.
+
+    Other object types are counted in ``stats.skipped``, frame objects with an unknown header version
+    or too short for their fixed fields in ``stats.malformed``.
+    """
+    header_size = fields.u16(obj + 4).astype(np.int64)
+    version = fields.u16(obj + 6)
+    body_len = fields.u32(obj + 8).astype(np.int64) - header_size
+    kind = fields.u32(obj + 12).astype(np.int64)
+    known = np.isin(kind, FRAME_TYPES)
+    if not known.all():
+        stats.skipped.update(_counts(kind[~known]))
+        obj, header_size, version, body_len, kind = (
+            a[known] for a in (obj, header_size, version, body_len, kind)
+        )
+    good = ((version == 1) | (version == 2)) & (header_size >= 32) & (body_len >= _MIN_BODY_BY_TYPE[kind])
+    if good.all():
+        return obj, header_size, body_len, kind
+    stats.malformed.update(_counts(kind[~good]))
+    return obj[good], header_size[good], body_len[good], kind[good]
+
+
+def _counts(values: np.ndarray) -> Counter[int]:
+    return Counter(dict(zip(*(a.tolist() for a in np.unique(values, return_counts=True)), strict=True)))
+
+
+def _decode(
+    fields: _Fields, body: np.ndarray, body_len: np.ndarray, header_size: np.ndarray, kind: np.ndarray
+) -> _Columns:
+    """The fields of every frame object (bodies at ``body``), remote frames without payload."""
+    n = len(body)
+    cols = _Columns(
+        channel=fields.u16(body),
+        raw_id=fields.u32(body + 4),
+        dlc=fields.u8(body + 3),
+        remote=np.zeros(n, dtype=bool),
+        is_fd=np.zeros(n, dtype=bool),
+        is_error=np.zeros(n, dtype=bool),
+        data_start=body + 8,
+        data_len=np.zeros(n, dtype=np.int64),
+        expected=np.zeros(n, dtype=np.int64),
+        object_short=np.zeros(n, dtype=bool),
+    )
+    for types, decode in _DECODERS:
+        sel = np.logical_or.reduce([kind == t for t in types])
+        hits = int(np.count_nonzero(sel))
+        if hits == n:  # the usual batch: frames of one type
+            decode(fields, cols, _Bodies(slice(None), body, body_len, header_size))
+            break
+        if hits:
+            decode(fields, cols, _Bodies(sel, body[sel], body_len[sel], header_size[sel]))
+    if cols.remote.any():
+        cols.data_len[cols.remote] = 0
+        cols.expected[cols.remote] = 0
+    return cols
+
+
+def _count_cut(cols: _Columns, kind: np.ndarray, stats: _Stats) -> None:
+    """Add the frames whose payload is shorter than their DLC / valid-length field to ``stats.cut``."""
+    cut = cols.data_len < cols.expected
+    if not cut.any():
+        return
+    keys = np.stack([kind[cut], cols.data_len[cut], cols.expected[cut], cols.object_short[cut]], axis=1)
+    groups, counts = np.unique(keys, axis=0, return_counts=True)
+    for (t, kept, expected, short), count in zip(groups.tolist(), counts.tolist(), strict=True):
+        stats.cut[(t, kept, expected, bool(short))] += count
 
 
 def _frames(
@@ -206,118 +460,26 @@ def _frames(
     """The frames among the objects at offsets ``obj`` of the uncompressed stream."""
     if not len(obj):
         return None
-
-    def u8(pos: np.ndarray) -> np.ndarray:
-        return fields.read(pos, "<u1").astype(np.uint32)
-
-    def u16(pos: np.ndarray) -> np.ndarray:
-        return fields.read(pos, "<u2").astype(np.uint32)
-
-    def u32(pos: np.ndarray) -> np.ndarray:
-        return fields.read(pos, "<u4")
-
-    def u64(pos: np.ndarray) -> np.ndarray:
-        return fields.read(pos, "<u8")
-
-    header_size = u16(obj + 4).astype(np.int64)
-    version = u16(obj + 6)
-    size = u32(obj + 8).astype(np.int64)
-    kind = u32(obj + 12).astype(np.int64)
-    known = np.isin(kind, FRAME_TYPES)
-    for t, count in zip(*np.unique(kind[~known], return_counts=True), strict=True):
-        stats.skipped[int(t)] += int(count)
-    obj, header_size, version, size, kind = (
-        obj[known],
-        header_size[known],
-        version[known],
-        size[known],
-        kind[known],
-    )
-    body_len = size - header_size
-    min_body = np.zeros(len(kind), dtype=np.int64)
-    for t, need in _MIN_BODY.items():
-        min_body[kind == t] = need
-    good = np.isin(version, (1, 2)) & (header_size >= 32) & (body_len >= min_body)
-    for t, count in zip(*np.unique(kind[~good], return_counts=True), strict=True):
-        stats.malformed[int(t)] += int(count)
-    obj, header_size, size, kind, body_len = (
-        obj[good],
-        header_size[good],
-        size[good],
-        kind[good],
-        body_len[good],
-    )
-    n = len(obj)
-    if not n:
+    obj, header_size, body_len, kind = _frame_objects(fields, obj, stats)
+    if not len(obj):
         return None
-    flags = u32(obj + 16)
-    ticks = u64(obj + 24).astype(np.int64)
+    flags = fields.u32(obj + 16)
+    ticks = fields.read(obj + 24, "<u8").astype(np.int64)
     time_ns = np.where((flags & 3) == _TIME_TEN_MICS, ticks * 10_000, ticks) + np.int64(start_ns)
-    body = obj + header_size
-
-    channel = u16(body)
-    raw_id = u32(body + 4)
-    dlc = u8(body + 3)
-    remote = np.zeros(n, dtype=bool)
-    is_fd = np.zeros(n, dtype=bool)
-    is_error = np.zeros(n, dtype=bool)
-    data_start = body + 8
-    data_len = np.zeros(n, dtype=np.int64)
-
-    classic = (kind == CAN_MESSAGE) | (kind == CAN_MESSAGE2)
-    remote[classic] = (u8(body[classic] + 2) & 0x80) != 0
-    data_len[classic] = np.minimum(dlc[classic], 8)
-
-    fd = kind == CAN_FD_MESSAGE
-    if fd.any():
-        b = body[fd]
-        remote[fd] = (u8(b + 2) & 0x80) != 0
-        is_fd[fd] = (u8(b + 13) & 0x1) != 0
-        data_start[fd] = b + 20
-        data_len[fd] = np.minimum(np.minimum(u8(b + 14), 64), body_len[fd] - 20)
-
-    fd64 = kind == CAN_FD_MESSAGE_64
-    if fd64.any():
-        b = body[fd64]
-        channel[fd64] = u8(b)
-        dlc[fd64] = u8(b + 1)
-        fd_flags = u32(b + 12)
-        remote[fd64] = (fd_flags & 0x0010) != 0
-        is_fd[fd64] = (fd_flags & 0x1000) != 0
-        valid = u8(b + 2).astype(np.int64)
-        present = body_len[fd64] - 40
-        stats.short_fd64 += int(np.count_nonzero((valid > present) & ~remote[fd64]))
-        data_start[fd64] = b + 40
-        data_len[fd64] = np.minimum(valid, present)
-
-    err_ext = kind == CAN_ERROR_EXT
-    if err_ext.any():
-        b = body[err_ext]
-        is_error[err_ext] = True
-        dlc[err_ext] = u8(b + 10)
-        raw_id[err_ext] = u32(b + 16)
-        data_start[err_ext] = b + 24
-        data_len[err_ext] = np.minimum(dlc[err_ext], 8)
-
-    err = kind == CAN_ERROR
-    is_error[err] = True
-    raw_id[err] = 0
-    dlc[err] = 0
-    data_len[err] = 0
-    data_len[remote] = 0
-
-    stats.frames += n
+    cols = _decode(fields, obj + header_size, body_len, header_size, kind)
+    _count_cut(cols, kind, stats)
+    stats.frames += len(obj)
     return frames_table(
         time_ns=time_ns,
-        bus=channel,
-        arbitration_id=raw_id & _ID_MASK,
-        is_extended=(raw_id & _EXTENDED_FLAG) != 0,
-        is_remote=remote,
-        is_error=is_error,
-        is_fd=is_fd,
-        dlc=dlc,
-        data_length=data_len,
-        data=fields.payloads(data_start, data_len),
+        bus=cols.channel,
+        arbitration_id=cols.raw_id & _ID_MASK,
+        is_extended=(cols.raw_id & _EXTENDED_FLAG) != 0,
+        is_remote=cols.remote,
+        is_error=cols.is_error,
+        is_fd=cols.is_fd,
+        dlc=cols.dlc,
+        data_length=cols.data_len,
+        data=fields.payloads(cols.data_start, cols.data_len),
         absolute=absolute,
     )
 
@@ -353,6 +515,7 @@ def _containers(path: Path, reader: str, header: BlfHeader, stats: _Stats) -> It
                 return
             body = fh.read(size - OBJECT_BASE.size)
             truncated = len(body) < size - OBJECT_BASE.size
+            stats.read_bytes = fh.tell()
             if kind == LOG_CONTAINER:
                 if len(body) < CONTAINER_HEADER.size:
                     yield _Damage(pos, "file ends inside a log container header", True)
@@ -390,12 +553,45 @@ def _describe_types(counts: Counter[int]) -> str:
     return ", ".join(f"type {t} x{c}" for t, c in sorted(counts.items()))
 
 
-def read_blf(path: Path, notify: Notify, reader: str = "blf") -> Iterator[pa.Table]:
+_TYPE_NAMES = {
+    CAN_MESSAGE: "CAN_MESSAGE",
+    CAN_MESSAGE2: "CAN_MESSAGE2",
+    CAN_FD_MESSAGE: "CAN_FD_MESSAGE",
+    CAN_FD_MESSAGE_64: "CAN_FD_MESSAGE_64",
+}
+_CUT_GROUPS_SHOWN = 4
+
+
+def _describe_cut(cut: Counter[tuple[int, int, int, bool]], frames: int) -> str:
+    """The notice for frames whose payload is shorter than their DLC / valid-length field says."""
+    total = sum(cut.values())
+    parts = []
+    for (kind, kept, expected, object_short), count in cut.most_common(_CUT_GROUPS_SHOWN):
+        name = f"{_TYPE_NAMES.get(kind, 'type')} (type {kind})"
+        if object_short:
+            parts.append(f"{count:,} x {name} objects end after {kept} of their {expected} payload bytes")
+        else:
+            parts.append(
+                f"{count:,} x {name} with a valid-length field of {kept} below their {expected}-byte DLC"
+            )
+    hidden = total - sum(count for _, count in cut.most_common(_CUT_GROUPS_SHOWN))
+    more = f"; {hidden:,} more in {len(cut) - _CUT_GROUPS_SHOWN} other groups" if hidden else ""
+    return f"{total:,} CAN frames of {frames:,} have payloads cut short (kept the bytes present): " + (
+        "; ".join(parts) + more
+    )
+
+
+def read_blf(
+    path: Path, notify: Notify, reader: str = "blf", progress: Progress | None = None
+) -> Iterator[pa.Table]:
     """The frames of a BLF file as ``can_raw`` tables (about 16 MiB of objects each), in file order.
+
+    ``progress(bytes read, file size)`` is called after each batch of containers and at the end.
 
     Frames before a truncation or a corrupt container are yielded and ``notify`` is told what was
     lost; :class:`~ingest.errors.TruncatedFile` / :class:`~ingest.errors.CorruptRecord` when no
-    frame precedes the damage. Skipped (non-frame) objects are reported through ``notify``.
+    frame precedes the damage. Skipped (non-frame) objects and frames with payloads cut short are
+    reported through ``notify``, counted.
     """
     with path.open("rb") as fh:
         head = fh.read(FILE_HEADER.size)
@@ -450,11 +646,15 @@ def read_blf(path: Path, notify: Notify, reader: str = "blf") -> Iterator[pa.Tab
             pending += b"".join(parts)
             parts, size = [], 0
             yield from emit(parse(final=False))
+            if progress is not None:
+                progress(stats.read_bytes, size_on_disk)
             if broken is not None:
                 break
     if broken is None:
         pending += b"".join(parts)
         yield from emit(parse(final=True))
+    if progress is not None:
+        progress(size_on_disk, size_on_disk)
     if not absolute and held:
         origin = first_time_ns(held)
         for table in held:
@@ -502,8 +702,5 @@ def _report(
             f"skipped {sum(stats.malformed.values())} CAN objects too short for their type or with an "
             f"unknown header version ({_describe_types(stats.malformed)})"
         )
-    if stats.short_fd64:
-        notify(
-            f"{stats.short_fd64} CAN_FD_MESSAGE_64 objects hold fewer data bytes than their valid-length "
-            "field; kept the bytes present"
-        )
+    if stats.cut:
+        notify(_describe_cut(stats.cut, stats.frames))

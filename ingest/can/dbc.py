@@ -14,7 +14,12 @@ Matching rules:
   PDU1 groups (PF < 240) whatever its destination address. An exact id match takes precedence.
 * When several DBCs (or several messages of one DBC) define the same id, the first one given wins.
 * A message whose name an earlier message already has is streamed as ``<name>_<hex id>``.
-* The frames' ``bus`` is ignored; remote and error frames are not decoded.
+* Matching ignores the frames' ``bus``: every decoded row carries the ``bus`` of its frame, so one
+  message stream holds the rows of all buses, told apart by ``bus``. Remote and error frames are not
+  decoded.
+
+With a :class:`~ingest.can.accounting.DecodingTally`, :meth:`DbcDecoder.decode` also counts per bus the
+frames each DBC decoded and the ids none did; :class:`LogDecoding` does both for one log file.
 
 Values are physical (``raw * scale + offset``, float64), choices are not applied. A signal is null in a
 frame whose multiplexer does not select it, or that is too short to carry all of its bits. Multiplexer
@@ -26,15 +31,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cantools
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
-from cantools.database.can import Database, Message, Signal
 
 from ingest.can import bits
+from ingest.can.accounting import EXTENDED_FLAG, DecodingTally
 from ingest.errors import DbcError
 from ingest.model import (
     SOURCE_CHANNEL_KEY,
@@ -42,11 +47,16 @@ from ingest.model import (
     TIME_REFERENCE_KEY,
     TIME_UNIX,
     UNIT_KEY,
+    CanDecoding,
     Chunk,
+    ReadContext,
 )
 
+if TYPE_CHECKING:  # cantools (and the python-can it imports) is loaded only when a DBC is read
+    from cantools.database.can import Database, Message, Signal
+
 READER_NAME = "dbc"
-EXTENDED_FLAG = 0x80000000
+BUS_COLUMN = "bus"
 _PGN_MASK = 0x3FFFF
 _PDU2_FIRST_PF = 240
 _FLOAT_LENGTHS = (16, 32, 64)
@@ -97,6 +107,7 @@ class _MessagePlan:
         frame_id: arbitration id (without cantools' extended flag).
         is_extended: 29-bit id.
         j1939: matched by parameter group number.
+        dbc: index of the DBC file (in the order the files were given).
         width: bytes of the payload matrix (covers every signal, plus room for an 8-byte view).
         signals: in an order where every multiplexer comes before the signals it selects.
         schema: output schema without the schema metadata ``time_reference``.
@@ -106,6 +117,7 @@ class _MessagePlan:
     frame_id: int
     is_extended: bool
     j1939: bool
+    dbc: int
     width: int
     signals: tuple[_SignalPlan, ...]
     schema: pa.Schema
@@ -126,6 +138,9 @@ def _read_text(path: Path) -> str:
 
 
 def _load(path: Path) -> Database:
+    import cantools
+    from cantools.database.can import Database
+
     text = _read_text(path)
     try:
         db = cantools.database.load_string(text, database_format="dbc", strict=False)
@@ -234,14 +249,17 @@ def _mux_order(path: Path, message: Message, plans: list[_SignalPlan]) -> tuple[
     return tuple(sorted(plans, key=lambda plan: depth[plan.name]))
 
 
-def _compile_message(path: Path, db: Database, message: Message) -> _MessagePlan:
+def _compile_message(path: Path, db: Database, message: Message, dbc: int) -> _MessagePlan:
     names = [signal.name for signal in message.signals]
     duplicated = sorted({name for name in names if names.count(name) > 1})
     if duplicated:
         raise DbcError(path, READER_NAME, f"message {message.name} defines {', '.join(duplicated)} twice")
     plans = [_compile_signal(path, message, signal) for signal in message.signals]
     extent = max([message.length] + [(plan.bits_needed + 7) // 8 for plan in plans])
-    fields = [pa.field(TIME_COLUMN, pa.int64(), metadata={UNIT_KEY: b"ns", SOURCE_CHANNEL_KEY: b"time_ns"})]
+    fields = [
+        pa.field(TIME_COLUMN, pa.int64(), metadata={UNIT_KEY: b"ns", SOURCE_CHANNEL_KEY: b"time_ns"}),
+        pa.field(BUS_COLUMN, pa.int32(), metadata={UNIT_KEY: b"", SOURCE_CHANNEL_KEY: b"bus"}),
+    ]
     fields += [
         pa.field(
             signal.name,
@@ -258,6 +276,7 @@ def _compile_message(path: Path, db: Database, message: Message) -> _MessagePlan
         frame_id=message.frame_id & ~EXTENDED_FLAG,
         is_extended=message.is_extended_frame,
         j1939=_is_j1939(db, message),
+        dbc=dbc,
         width=extent + bits.WORD_BYTES,
         signals=_mux_order(path, message, plans),
         schema=pa.schema(
@@ -314,11 +333,13 @@ class DbcDecoder:
     """Decodes ``can_raw`` tables with the messages of one or more DBC files.
 
     Build it with :meth:`from_files`; :meth:`decode` returns one chunk per message that has frames.
-    The first DBC given wins where several define the same id.
+    The first DBC given wins where several define the same id. ``DbcDecoder([], ())`` decodes nothing
+    and only counts (a run without DBC).
     """
 
-    def __init__(self, plans: Sequence[_MessagePlan]) -> None:
+    def __init__(self, plans: Sequence[_MessagePlan], dbc_names: Sequence[str] = ()) -> None:
         self._plans = tuple(plans)
+        self._dbc_names = tuple(dbc_names)
         self._exact: dict[int, int] = {}
         self._by_pgn: dict[int, int] = {}
         for index, plan in enumerate(self._plans):
@@ -332,15 +353,24 @@ class DbcDecoder:
         """Load and compile DBC files (UTF-8 or cp1252); raises :class:`DbcError` for an unreadable one."""
         plans: list[_MessagePlan] = []
         taken: set[str] = set()
-        for path in paths:
-            path = Path(path)
+        paths = [Path(path) for path in paths]
+        for index, path in enumerate(paths):
             db = _load(path)
             for message in db.messages:
-                plan = _compile_message(path, db, message)
+                plan = _compile_message(path, db, message, index)
                 name = _unique_name(plan, taken)
                 taken.add(name)
                 plans.append(plan if name == plan.name else replace(plan, name=name))
-        return cls(plans)
+        return cls(plans, tuple(path.name for path in paths))
+
+    @property
+    def dbc_names(self) -> tuple[str, ...]:
+        """File names of the DBCs, in the order given."""
+        return self._dbc_names
+
+    def tally(self) -> DecodingTally:
+        """A fresh :class:`DecodingTally` for the frames of one log decoded with this decoder."""
+        return DecodingTally(self._dbc_names, self.message_names, [plan.dbc for plan in self._plans])
 
     @property
     def message_names(self) -> tuple[str, ...]:
@@ -356,16 +386,17 @@ class DbcDecoder:
             return self._by_pgn.get(pgn_key(key & ~EXTENDED_FLAG), -1)
         return -1
 
-    def decode(self, frames: pa.Table) -> list[Chunk]:
+    def decode(self, frames: pa.Table, tally: DecodingTally | None = None) -> list[Chunk]:
         """Decode every data frame of a ``can_raw`` table; one :class:`Chunk` per message with frames.
 
-        Each chunk's table has ``time_ns`` (int64 ns, as in ``frames``) then one float64 column per
-        signal of the message (physical value; null where the frame does not carry the signal), and the
-        same schema on every call: field metadata ``unit`` and ``source_channel`` (``Message.Signal``),
-        schema metadata ``time_reference`` (copied from ``frames``, ``unix`` if absent), ``dbc`` (file
-        name) and ``frame_id`` (hex). Rows keep the order of ``frames``.
+        Each chunk's table has ``time_ns`` (int64 ns, as in ``frames``), ``bus`` (int32, the frame's
+        bus) then one float64 column per signal of the message (physical value; null where the frame
+        does not carry the signal), and the same schema on every call: field metadata ``unit`` and
+        ``source_channel`` (``Message.Signal``), schema metadata ``time_reference`` (copied from
+        ``frames``, ``unix`` if absent), ``dbc`` (file name) and ``frame_id`` (hex). Rows keep the order
+        of ``frames``. ``tally``, when given, counts what was decoded (see :class:`DecodingTally`).
         """
-        if frames.num_rows == 0 or not self._plans:
+        if frames.num_rows == 0 or (not self._plans and tally is None):
             return []
         metadata = frames.schema.metadata or {}
         time_reference = metadata.get(TIME_REFERENCE_KEY, TIME_UNIX)
@@ -380,12 +411,18 @@ class DbcDecoder:
             (self._plan_index(int(key)) for key in unique_keys), index_type, len(unique_keys)
         )
         plan_of_frame = np.where(data_frame, plan_of_key[inverse], -1).astype(index_type)
+        times = frames.column(TIME_COLUMN).combine_chunks().cast(pa.int64())
+        bus = frames.column(BUS_COLUMN).combine_chunks().cast(pa.int32())
+        if tally is not None:
+            bus_values = np.asarray(bus.fill_null(0).to_numpy(zero_copy_only=False))
+            tally.add(bus_values, keys, data_frame, plan_of_frame, times.to_numpy(), time_reference.decode())
+        if not self._plans:
+            return []
         order = np.argsort(plan_of_frame, kind="stable")
         sorted_plans = plan_of_frame[order]
         bounds = np.flatnonzero(np.diff(sorted_plans)) + 1
         starts, lengths, values = bits.binary_parts(frames.column("data"))
         padded = bits.padded_values(values, max(plan.width for plan in self._plans))
-        times = frames.column(TIME_COLUMN).combine_chunks().cast(pa.int64())
         chunks = []
         for rows in np.split(order, bounds):
             index = int(plan_of_frame[rows[0]])
@@ -395,17 +432,26 @@ class DbcDecoder:
             copy_bytes = plan.width - bits.WORD_BYTES
             matrix = bits.payload_matrix(starts[rows], lengths[rows], padded, copy_bytes, plan.width)
             schema = plan.schema.with_metadata({**plan.schema.metadata, TIME_REFERENCE_KEY: time_reference})
-            table = _decode_message(plan, matrix, lengths[rows] * 8, times.take(pa.array(rows)), schema)
+            taken = pa.array(rows)
+            table = _decode_message(
+                plan, matrix, lengths[rows] * 8, times.take(taken), bus.take(taken), schema
+            )
             chunks.append(Chunk(plan.name, table))
         return chunks
 
 
 def _decode_message(
-    plan: _MessagePlan, matrix: np.ndarray, bit_count: np.ndarray, times: pa.Array, schema: pa.Schema
+    plan: _MessagePlan,
+    matrix: np.ndarray,
+    bit_count: np.ndarray,
+    times: pa.Array,
+    bus: pa.Array,
+    schema: pa.Schema,
 ) -> pa.Table:
     """Decode every signal of one message for all rows of its payload matrix.
 
-    ``bit_count`` is each frame's payload length in bits; ``times`` its ``time_ns`` (int64).
+    ``bit_count`` is each frame's payload length in bits; ``times`` its ``time_ns`` (int64), ``bus``
+    its bus (int32).
     """
     rows = matrix.shape[0]
     raws: dict[str, np.ndarray] = {}
@@ -426,5 +472,31 @@ def _decode_message(
         valid[signal.name] = present
         physical = _physical(signal, raw)
         columns[signal.name] = pa.array(physical, pa.float64(), mask=None if present.all() else ~present)
-    arrays = [times, *(columns[field.name] for field in list(schema)[1:])]
+    arrays = [times, bus, *(columns[field.name] for field in list(schema)[2:])]
     return pa.Table.from_arrays(arrays, schema=schema)
+
+
+class LogDecoding:
+    """The DBC decoding of one CAN log: its decoded message chunks and the accounting of its frames.
+
+    Uses the run's compiled decoder (built once per run, cached in ``ctx``); without DBC files it only
+    counts. Call :meth:`decode` on every ``can_raw`` chunk of the log in order, then :meth:`finish`.
+    """
+
+    def __init__(self, ctx: ReadContext) -> None:
+        self._ctx = ctx
+        if ctx.dbc_paths:
+            self._decoder: DbcDecoder = ctx.cached("dbc", lambda: DbcDecoder.from_files(ctx.dbc_paths))
+        else:
+            self._decoder = DbcDecoder([], ())
+        self._tally = self._decoder.tally()
+
+    def decode(self, frames: pa.Table) -> list[Chunk]:
+        """The decoded message chunks of one ``can_raw`` chunk (counted in the log's accounting)."""
+        return self._decoder.decode(frames, self._tally)
+
+    def finish(self, path: Path) -> CanDecoding:
+        """The accounting of every chunk decoded, appended to ``ctx.can_decoding`` and returned."""
+        result = self._tally.result(path.name)
+        self._ctx.can_decoding.append(result)
+        return result

@@ -9,7 +9,8 @@ Python code runs per line.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+import os
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +31,9 @@ from ingest.model import (
 FD_DLC_LENGTH = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], dtype=np.int64)
 
 _WIDTH_PAD = 64  # zero bytes appended to a text block so that fixed-width gathers stay inside it
+
+#: ``progress(done, total)``: how far a parser is in its file (``ingest.model.ReadContext.report_progress``).
+Progress = Callable[[float, float], None]
 
 
 def _schema(time_reference: bytes) -> pa.Schema:
@@ -157,15 +161,20 @@ def first_time_ns(tables: list[pa.Table]) -> int:
 # --- text blocks -------------------------------------------------------------------------------
 
 
-def iter_line_blocks(path: Path, block_bytes: int = 8 << 20) -> Iterator[tuple[bytes, int, int]]:
+def iter_line_blocks(
+    path: Path, block_bytes: int = 8 << 20, progress: Progress | None = None
+) -> Iterator[tuple[bytes, int, int]]:
     """The file in blocks of whole lines: ``(block, first line number (1-based), byte offset)``.
 
-    Every block but the last ends with a newline; the last holds the rest of the file.
+    Every block but the last ends with a newline; the last holds the rest of the file. ``progress``
+    is told the bytes handled of the file size once the caller is done with each block (so at most
+    once per ``block_bytes``), and ``(size, size)`` at the end.
     """
     line_no = 1
     offset = 0
     tail = b""
     with path.open("rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
         while True:
             piece = fh.read(block_bytes)
             if not piece:
@@ -179,8 +188,12 @@ def iter_line_blocks(path: Path, block_bytes: int = 8 << 20) -> Iterator[tuple[b
             yield block, line_no, offset
             line_no += block.count(b"\n")
             offset += len(block)
+            if progress is not None:
+                progress(offset, size)
     if tail:
         yield tail, line_no, offset
+    if progress is not None:
+        progress(size, size)
 
 
 _SPACE = np.zeros(256, dtype=bool)
@@ -264,15 +277,18 @@ def tokenize(block: bytes, separators: bytes = b"") -> Tokens:
 
 
 def split_tokens(tokens: Tokens, index: np.ndarray, at_byte: int) -> tuple[np.ndarray, np.ndarray]:
-    """Position of the first ``at_byte`` within each token (its length when absent), and presence."""
-    width = int(tokens.length[index].max()) if len(index) else 0
-    pos = tokens.length[index].copy()
-    found = np.zeros(len(index), dtype=bool)
-    for j in range(width):
-        hit = ~found & (tokens.char(index, j) == at_byte)
-        pos[hit] = j
-        found |= hit
-    return pos, found
+    """Position of the first ``at_byte`` within each token (its length when absent), and presence.
+
+    Searches the sorted positions of ``at_byte`` in the block, so the cost does not grow with the
+    longest token (a 64-byte CAN FD frame is a 130-character token).
+    """
+    hits = np.flatnonzero(tokens.buf == at_byte)
+    starts = tokens.start[index]
+    length = tokens.length[index]
+    after = np.searchsorted(hits, starts)
+    first = hits[np.minimum(after, len(hits) - 1)] if len(hits) else np.zeros(len(index), dtype=np.int64)
+    found = (after < len(hits)) & (first < starts + length)
+    return np.where(found, first - starts, length), found
 
 
 def parse_hex(
@@ -321,9 +337,10 @@ def parse_fixed_point(
     seen_point = np.zeros(len(index), dtype=bool)
     ok = n >= 1
     width = int(n.max()) if len(index) else 0
+    last = len(tokens.buf) - 1  # a short token near the end of the block is read past its end (unused)
     for j in range(width):
         use = j < n
-        c = tokens.buf[starts + j].astype(np.int64)
+        c = tokens.buf[np.minimum(starts + j, last)].astype(np.int64)
         point = use & (c == 46)
         digit = use & (c >= 48) & (c <= 57)
         ok &= ~use | digit | (point & ~seen_point & allow_point)

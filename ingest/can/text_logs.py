@@ -31,9 +31,11 @@ from decimal import Decimal, InvalidOperation
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 
 from ingest.can.frames import (
+    Progress,
     Tokens,
     byte_run_length,
     describe_lines,
@@ -111,11 +113,15 @@ def _drive(
     origin_ns: int | None,
     separators: bytes = b"",
     first_data_line: int = 1,
+    progress: Progress | None = None,
 ) -> Iterator[pa.Table]:
-    """Parse the file block by block; times are Unix when ``origin_ns`` is given, else relative."""
+    """Parse the file block by block; times are Unix when ``origin_ns`` is given, else relative.
+
+    ``progress`` is told the bytes parsed of the file size after each block (8 MiB).
+    """
     run = _Run()
     held: list[pa.Table] = []
-    for block, first_line, _offset in iter_line_blocks(path):
+    for block, first_line, _offset in iter_line_blocks(path, progress=progress):
         tok = tokenize(block, separators)
         skip = max(0, first_data_line - first_line)
         if skip:
@@ -338,10 +344,12 @@ def _trc_parser(layout: TrcLayout) -> BlockParser:
     return parse
 
 
-def read_trc(path: Path, notify: Notify, reader: str = "trc") -> Iterator[pa.Table]:
-    """The frames of a PEAK TRC file as ``can_raw`` tables, in line order."""
+def read_trc(
+    path: Path, notify: Notify, reader: str = "trc", progress: Progress | None = None
+) -> Iterator[pa.Table]:
+    """The frames of a PEAK TRC file as ``can_raw`` tables, in line order (``progress``: bytes parsed)."""
     layout = read_trc_layout(path, reader)
-    yield from _drive(path, notify, reader, _trc_parser(layout), layout.start_ns)
+    yield from _drive(path, notify, reader, _trc_parser(layout), layout.start_ns, progress=progress)
 
 
 # --- candump -----------------------------------------------------------------------------------
@@ -355,13 +363,20 @@ def _interface_numbers(tok: Tokens, index: np.ndarray) -> np.ndarray:
     chars = np.zeros((len(index), width), dtype=np.uint8)
     for j in range(width):
         chars[:, j] = tok.char(index, j)
-    unique, inverse = np.unique(chars, axis=0, return_inverse=True)
+    if not len(index):
+        return np.zeros(0, dtype=np.int64)
+    halves = chars.view(np.uint64)  # the 16 bytes of a name as two words: hashed, not sorted
+    low, _ = pd.factorize(halves[:, 0])
+    high, _ = pd.factorize(halves[:, 1])
+    inverse, unique = pd.factorize(low * (int(high.max()) + 1) + high)
+    row_of = np.zeros(len(unique), dtype=np.int64)
+    row_of[inverse] = np.arange(len(inverse))  # any row of a name: they are equal
     numbers = []
-    for row in unique:
+    for row in chars[row_of]:
         name = bytes(row).rstrip(b"\0").decode("latin-1")
         digits = re.search(r"(\d+)$", name)
         numbers.append(int(digits.group(1)) if digits else 0)
-    return np.asarray(numbers, dtype=np.int64)[inverse.reshape(-1)]
+    return np.asarray(numbers, dtype=np.int64)[inverse]
 
 
 def _candump_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
@@ -396,7 +411,13 @@ def _candump_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
     n_bytes = np.where(remote, 0, hex_chars // 2)
     ok &= n_bytes <= 64
     raw_dlc, raw_ok = parse_hex(tok, frame_index, under_pos + 1, size - under_pos - 1)
-    remote_dlc, remote_dlc_ok = parse_decimal_slice(tok, frame_index, data_at + 1, size - data_at - 1)
+    remote_dlc = np.zeros(len(lines), dtype=np.int64)
+    remote_dlc_ok = np.zeros(len(lines), dtype=bool)
+    if remote.any():  # only remote frames carry a decimal DLC after the R
+        r = np.flatnonzero(remote)
+        remote_dlc[r], remote_dlc_ok[r] = parse_decimal_slice(
+            tok, frame_index[r], data_at[r] + 1, size[r] - data_at[r] - 1
+        )
     dlc = np.where(fd, length_to_dlc(n_bytes), n_bytes).astype(np.int64)
     dlc = np.where(has_under & raw_ok, raw_dlc.astype(np.int64), dlc)
     ok &= ~has_under | (raw_ok & (n_bytes == 8) & ~fd)
@@ -435,9 +456,12 @@ def parse_decimal_slice(
     return parse_fixed_point(tok, index, 0, skip, np.maximum(length, 0), allow_point=False)
 
 
-def read_candump(path: Path, notify: Notify, reader: str = "candump") -> Iterator[pa.Table]:
-    """The frames of a ``candump -L`` log as ``can_raw`` tables (Unix epoch times), in line order."""
-    yield from _drive(path, notify, reader, _candump_block, 0)
+def read_candump(
+    path: Path, notify: Notify, reader: str = "candump", progress: Progress | None = None
+) -> Iterator[pa.Table]:
+    """The frames of a ``candump -L`` log as ``can_raw`` tables (Unix epoch times), in line order
+    (``progress``: bytes parsed)."""
+    yield from _drive(path, notify, reader, _candump_block, 0, progress=progress)
 
 
 # --- CSV ---------------------------------------------------------------------------------------
@@ -619,21 +643,25 @@ def _head(path: Path, size: int = 8192) -> str:
         return fh.read(size).decode("latin-1")
 
 
-def read_can_csv(path: Path, notify: Notify, reader: str = "can_csv") -> Iterator[pa.Table]:
-    """The frames of a CAN-frame CSV (see the module docstring for the dialects), in line order."""
+def read_can_csv(
+    path: Path, notify: Notify, reader: str = "can_csv", progress: Progress | None = None
+) -> Iterator[pa.Table]:
+    """The frames of a CAN-frame CSV (see the module docstring for the dialects), in line order
+    (``progress``: bytes parsed)."""
     dialect = sniff_csv(_head(path))
     if dialect is None:
         raise UnsupportedFile(path, reader, "no known CAN-frame CSV header in the first lines")
     body = dialect.header_line + 1
     if dialect.kind == "css":
-        yield from _drive(path, notify, reader, _css_block, 0, b";", body)
+        parse, origin, separators = _css_block, 0, b";"
     elif dialect.kind == "savvycan":
-        yield from _drive(path, notify, reader, _savvycan_block, _savvycan_origin(path, body), b",", body)
+        parse, origin, separators = _savvycan_block, _savvycan_origin(path, body), b","
     elif dialect.kind == "python-can":
-        yield from _drive(path, notify, reader, _python_can_block, _python_can_origin(path, body), b",", body)
+        parse, origin, separators = _python_can_block, _python_can_origin(path, body), b","
     else:
         layout = columns_layout(_PEAK_LAYOUT_COLUMNS, "2.1", dialect.start_ns)
-        yield from _drive(path, notify, reader, _trc_parser(layout), layout.start_ns, b",;", body)
+        parse, origin, separators = _trc_parser(layout), layout.start_ns, b",;"
+    yield from _drive(path, notify, reader, parse, origin, separators, body, progress)
 
 
 def _first_value(path: Path, line: int, separator: str) -> float | None:

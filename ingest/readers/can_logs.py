@@ -2,7 +2,10 @@
 
 Each reader yields the frames as ``can_raw`` chunks of at most ``ctx.chunk_rows`` rows (columns of
 ``ingest.model.CAN_RAW_SCHEMA``, every frame as logged, in file order) and, when the run has DBC
-files (``ctx.dbc_paths``), after each of them the decoded message streams of its frames. ``bus``
+files (``ctx.dbc_paths``), after each of them the decoded message streams of its frames (with the
+frames' ``bus``). At the end of the file the accounting of its decoding (frames per bus, frames each
+DBC decoded, ids no DBC knows) goes to ``ctx.can_decoding``. The text readers tell
+``ctx.report_progress`` the bytes parsed after every 8 MiB block. ``bus``
 is the channel number as the file writes it: BLF / ASC / TRC / CSS CSV channels are 1-based
 (``CAN 1`` -> 1), candump's is the trailing number of the interface name (``can0`` -> 0), SavvyCAN's
 ``Bus`` column is written 0-based and kept so. Damaged files: frames before the damage are kept and
@@ -22,7 +25,8 @@ import pyarrow as pa
 
 from ingest.can.asc import read_asc
 from ingest.can.blf import MAGIC, read_blf
-from ingest.can.frames import rechunk
+from ingest.can.dbc import LogDecoding
+from ingest.can.frames import Progress, rechunk
 from ingest.can.text_logs import read_can_csv, read_candump, read_trc, sniff_csv
 from ingest.errors import CorruptRecord
 from ingest.model import CAN_RAW_STREAM, Chunk, Notice, ReadContext, Reader
@@ -31,7 +35,7 @@ from ingest.readers.sniff import starts_with
 VERSION = "tirepipe-can 1.0"
 _SNIFF_BYTES = 4096
 
-Parser = Callable[[Path, Callable[[str], None], str], Iterator[pa.Table]]
+Parser = Callable[..., Iterator[pa.Table]]  # (path, notify, reader name[, progress=]) -> can_raw tables
 
 _ASC_LINE = re.compile(r"^\s*\d+\.\d+\s+(\d+\s+(\S+\s+(Rx|Tx)\b|ErrorFrame)|CANFD\s)", re.IGNORECASE)
 _ASC_HEADER = re.compile(
@@ -91,28 +95,36 @@ def _guarded(path: Path, name: str, tables: Iterator[pa.Table]) -> Iterator[pa.T
         raise CorruptRecord(path, name, f"cannot parse the file ({type(exc).__name__}: {exc})") from exc
 
 
-def _reader(name: str, parse: Parser) -> Callable[[Path, ReadContext], Iterator[Chunk]]:
+def _reader(
+    name: str, parse: Parser, reports_progress: bool
+) -> Callable[[Path, ReadContext], Iterator[Chunk]]:
+    """The ``read`` of a CAN log format; ``reports_progress``: ``parse`` takes a ``progress`` keyword."""
+
     def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         """``can_raw`` chunks, each followed by its decoded DBC message chunks."""
 
         def notify(message: str) -> None:
             ctx.notices.append(Notice(path, name, message))
 
-        for table in rechunk(_guarded(path, name, parse(path, notify, name)), ctx.chunk_rows):
+        progress: dict[str, Progress] = {"progress": ctx.report_progress} if reports_progress else {}
+        decoding = LogDecoding(ctx)
+        tables = _guarded(path, name, parse(path, notify, name, **progress))
+        for table in rechunk(tables, ctx.chunk_rows):
             yield Chunk(CAN_RAW_STREAM, table)
-            if ctx.dbc_paths:
-                from ingest.can.dbc import DbcDecoder
-
-                decoder = ctx.cached("dbc", lambda: DbcDecoder.from_files(ctx.dbc_paths))
-                yield from decoder.decode(table)
+            yield from decoding.decode(table)
+        decoding.finish(path)
 
     return read
 
 
-BLF_READER = Reader("blf", (".blf",), can_read_blf, _reader("blf", read_blf), VERSION)
-ASC_READER = Reader("asc", (".asc",), can_read_asc, _reader("asc", read_asc), VERSION)
-TRC_READER = Reader("trc", (".trc",), can_read_trc, _reader("trc", read_trc), VERSION)
-CANDUMP_READER = Reader("candump", (".log",), can_read_candump, _reader("candump", read_candump), VERSION)
-CAN_CSV_READER = Reader("can_csv", (".csv",), can_read_can_csv, _reader("can_csv", read_can_csv), VERSION)
+BLF_READER = Reader("blf", (".blf",), can_read_blf, _reader("blf", read_blf, True), VERSION)
+ASC_READER = Reader("asc", (".asc",), can_read_asc, _reader("asc", read_asc, True), VERSION)
+TRC_READER = Reader("trc", (".trc",), can_read_trc, _reader("trc", read_trc, True), VERSION)
+CANDUMP_READER = Reader(
+    "candump", (".log",), can_read_candump, _reader("candump", read_candump, True), VERSION
+)
+CAN_CSV_READER = Reader(
+    "can_csv", (".csv",), can_read_can_csv, _reader("can_csv", read_can_csv, True), VERSION
+)
 
 READERS = (BLF_READER, ASC_READER, TRC_READER, CANDUMP_READER, CAN_CSV_READER)

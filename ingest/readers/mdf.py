@@ -21,7 +21,10 @@ are channels of the group is not repeated (the members are the columns).
 Bus logging (ASAM MDF bus logging, e.g. CANedge): the groups holding ``CAN_DataFrame``,
 ``CAN_RemoteFrame`` or ``CAN_ErrorFrame`` frames become one ``can_raw`` stream
 (:data:`~ingest.model.CAN_RAW_SCHEMA`, frames of all groups sorted by time); when
-``ctx.dbc_paths`` is set, the frames are also decoded with :class:`ingest.can.dbc.DbcDecoder`.
+``ctx.dbc_paths`` is set, the frames are also decoded with :class:`ingest.can.dbc.DbcDecoder` (rows of
+every bus in one stream per message, told apart by ``bus``), and the accounting of the decoding goes to
+``ctx.can_decoding``. Progress (``ctx.report_progress``) counts records: those of each group read,
+then each chunk of CAN frames decoded.
 
 Memory: asammdf reads one channel group at a time; chunks of ``ctx.chunk_rows`` rows are then
 yielded from it. Damage: a file asammdf cannot open raises :class:`~ingest.errors.TruncatedFile`
@@ -423,11 +426,13 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         rows = max(1, int(ctx.chunk_rows))
         used: set[str] = {CAN_RAW_STREAM}
         frames: list[pa.Table] = []
+        work = _Work(ctx, mdf)
         for index, group in enumerate(mdf.groups):
             cycles = int(group.channel_group.cycles_nr)
             if cycles == 0 or not group.channels:
                 continue
             kind = can_frame_type(group)
+            work.read_group(cycles)
             table = _read_group(
                 path, index, lambda n, i=index, k=kind: _group_or_frames(mdf, i, k, start_ns, n), notes
             )
@@ -444,7 +449,8 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         if frames:
             can_raw = pa.concat_tables(frames)
             can_raw = can_raw.take(np.argsort(can_raw.column(TIME_COLUMN).to_numpy(), kind="stable"))
-            yield from _can_chunks(can_raw, rows, ctx)
+            yield from _can_chunks(path, can_raw, rows, ctx, work)
+        work.finish()
     finally:
         mdf.close()
         ctx.notices.extend(Notice(path, NAME, f"asammdf: {note}") for note in dict.fromkeys(notes))
@@ -484,16 +490,43 @@ def _read_group(
     raise CorruptRecord(path, NAME, f"cannot read channel group {index}")
 
 
-def _can_chunks(can_raw: pa.Table, rows: int, ctx: ReadContext) -> Iterator[Chunk]:
-    decoder = None
-    if ctx.dbc_paths:
-        from ingest.can.dbc import DbcDecoder
+class _Work:
+    """Progress through an MDF file, in records: every record of every group is read once, and the
+    records of the CAN groups are decoded once more (``total`` counts both)."""
 
-        decoder = ctx.cached("dbc", lambda: DbcDecoder.from_files(ctx.dbc_paths))
+    def __init__(self, ctx: ReadContext, mdf: MDF) -> None:
+        self.ctx = ctx
+        self.done = 0
+        self.total = 0
+        for group in mdf.groups:
+            cycles = int(group.channel_group.cycles_nr)
+            if cycles and group.channels:
+                self.total += cycles * (2 if can_frame_type(group) else 1)
+
+    def read_group(self, cycles: int) -> None:
+        """A group of ``cycles`` records is about to be read: report what came before it."""
+        self.ctx.report_progress(self.done, self.total)
+        self.done += cycles
+
+    def decoded(self, frames: int) -> None:
+        self.done += frames
+        self.ctx.report_progress(self.done, self.total)
+
+    def finish(self) -> None:
+        self.ctx.report_progress(self.total, self.total)
+
+
+def _can_chunks(path: Path, can_raw: pa.Table, rows: int, ctx: ReadContext, work: _Work) -> Iterator[Chunk]:
+    """``can_raw`` chunks of ``rows`` frames, each followed by its decoded messages; the accounting of
+    the file's decoding to ``ctx.can_decoding`` at the end."""
+    from ingest.can.dbc import LogDecoding
+
+    decoding = LogDecoding(ctx)
     for chunk in _chunks(CAN_RAW_STREAM, can_raw, rows):
         yield chunk
-        if decoder is not None:
-            yield from decoder.decode(chunk.table)
+        yield from decoding.decode(chunk.table)
+        work.decoded(chunk.table.num_rows)
+    decoding.finish(path)
 
 
 READER = Reader(

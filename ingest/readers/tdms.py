@@ -4,8 +4,8 @@ Streams: one per group, named after the group, columns = channel names. When the
 group have different time bases (``wf_start_time`` / ``wf_increment`` / ``wf_start_offset`` /
 number of samples differ), the group gives one stream per time base: the time base with the most
 channels (the first one on a tie) keeps the group name, the others are named
-``<group>@<rate>Hz`` (``<group>@<n>samples`` when they have no rate), with ``_2``, ``_3`` ... added
-where two of them would share a name.
+``<group>@<rate>Hz`` (``<group>@<n>samples`` when they have no rate or the rate of the group's
+stream), with ``_2``, ``_3`` ... added where two of them would share a name.
 
 Time (``time_ns``, int64 ns), per time base:
 
@@ -26,11 +26,19 @@ properties and DAQmx raw data scalers applied); units come from ``unit_string`` 
 ``NI_UnitDescription``). String channels become string columns, timestamp channels that are not the
 time become ``timestamp[ns, UTC]`` columns, complex channels become ``<name>.re`` / ``<name>.im``.
 
-Damage: a file cut short (LabVIEW stopped while writing) keeps every complete segment and what
-npTDMS can read of the last one, with a :class:`~ingest.model.Notice` saying what was lost; a bad
+Damage: a file cut short (LabVIEW stopped while writing) keeps every complete segment and, of the
+incomplete last one, every value that lies whole in the bytes present: in contiguous data the
+channels before the cut whole and the complete leading values of the channel it cuts, in
+interleaved and DAQmx data the complete rows. What lies whole is worked out from the segment's own
+lead-in and metadata (:mod:`ingest.readers.tdms_layout`) and checked against what npTDMS reads (the
+smaller of the two is kept). Channels of a time base that end up with different lengths are split by
+length as above (the channels of a stream always share their rows), a channel with no complete value
+is left out, and one :class:`~ingest.model.Notice` gives, per channel, the rows kept of the rows the
+headers promise; a cut file with no complete value raises :class:`~ingest.errors.TruncatedFile`. A bad
 segment tag (lead-in) at byte 0 raises :class:`~ingest.errors.CorruptRecord` with the offset, a bad
 tag further on keeps the segments before it (with a notice); metadata npTDMS cannot parse raises
-:class:`~ingest.errors.CorruptRecord`.
+:class:`~ingest.errors.CorruptRecord`. Progress: :meth:`~ingest.model.ReadContext.report_progress`
+with the bytes of raw data read of those to read, every percent or so.
 """
 
 from __future__ import annotations
@@ -41,7 +49,7 @@ import struct
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +58,7 @@ import pyarrow as pa
 from nptdms import TdmsFile
 from nptdms import types as tdms_types
 from nptdms.log import log_manager
+from nptdms.scaling import get_scaling
 from nptdms.timestamp import TdmsTimestamp
 from nptdms.version import __version__ as NPTDMS_VERSION
 
@@ -66,6 +75,7 @@ from ingest.model import (
     ReadContext,
     Reader,
 )
+from ingest.readers.tdms_layout import LayoutError, Segment, read_segments
 
 NAME = "tdms"
 TDMS_TAG = b"TDSm"
@@ -217,9 +227,10 @@ class TimeBase:
         absolute = self.basis == "time_channel" or self.start_ns is not None
         return TIME_UNIX if absolute else TIME_RELATIVE
 
-    def label(self) -> str:
-        """Suffix naming a secondary stream: ``<rate>Hz`` or ``<n>samples``."""
-        if self.increment_s:
+    def label(self, main: TimeBase) -> str:
+        """Suffix naming a secondary stream beside the group's stream ``main``: ``<rate>Hz``, or
+        ``<n>samples`` when it has no rate or the same rate as ``main``."""
+        if self.increment_s and self.increment_s != main.increment_s:
             return f"{1.0 / self.increment_s:g}Hz"
         return f"{self.length}samples"
 
@@ -257,8 +268,14 @@ def _start_ns(value: Any) -> int | None:
     return None
 
 
-def channel_time_base(channel: Any, length: int, time_channel: Any | None, rate_hz: float | None) -> TimeBase:
-    """The time base of one channel (``length`` = its intended number of samples)."""
+def channel_time_base(
+    channel: Any, length: int, rate_hz: float | None, time_channel: Any | None = None, time_rows: int = 0
+) -> TimeBase:
+    """The time base of one channel with ``length`` readable samples.
+
+    ``time_channel`` is the group's timestamp channel when it times this channel (same number of
+    samples promised), ``time_rows`` its readable samples: the stream then has the shorter length.
+    """
     props = channel.properties
     increment = props.get("wf_increment")
     if increment is not None and float(increment) > 0:
@@ -269,19 +286,27 @@ def channel_time_base(channel: Any, length: int, time_channel: Any | None, rate_
             increment_s=float(increment),
             offset_s=float(props.get("wf_start_offset", 0.0)),
         )
-    if time_channel is not None and len(time_channel) == length:
-        return TimeBase("time_channel", length, time_channel=time_channel.name)
+    if time_channel is not None:
+        return TimeBase("time_channel", min(length, time_rows), time_channel=time_channel.name)
     if rate_hz:
         return TimeBase("sample_rate", length, increment_s=1.0 / float(rate_hz))
     return TimeBase("sample_index", length)
 
 
-def plan_group(group: Any, lengths: dict[str, int], rate_hz: float | None) -> list[StreamPlan]:
+def plan_group(
+    group: Any, rows: dict[str, int], promised: dict[str, int], rate_hz: float | None
+) -> list[StreamPlan]:
     """Split a group's channels by time base and name the streams (rules in the module docstring).
 
-    ``lengths`` maps channel path -> intended number of samples (data lost at a cut-off end counted).
+    ``rows`` maps channel path -> samples that can be read (a channel with none, or of an
+    unsupported type, is left out); ``promised`` -> samples the headers promise (a timestamp channel
+    times the channels promised as many samples as itself).
     """
-    channels = [ch for ch in group.channels() if lengths.get(ch.path, len(ch)) > 0]
+
+    def count(ch: Any, table: dict[str, int]) -> int:
+        return table.get(ch.path, len(ch))
+
+    channels = [ch for ch in group.channels() if count(ch, rows) > 0 and not _unsupported(ch)]
     time_channel = next(
         (ch for ch in channels if _is_timestamp(ch) and "wf_increment" not in ch.properties), None
     )
@@ -289,10 +314,15 @@ def plan_group(group: Any, lengths: dict[str, int], rate_hz: float | None) -> li
     for ch in channels:
         if ch is time_channel:
             continue
-        base = channel_time_base(ch, lengths.get(ch.path, len(ch)), time_channel, rate_hz)
+        timer = (
+            time_channel if time_channel and count(ch, promised) == count(time_channel, promised) else None
+        )
+        base = channel_time_base(
+            ch, count(ch, rows), rate_hz, timer, count(time_channel, rows) if timer else 0
+        )
         by_base.setdefault(base, []).append(ch)
     if time_channel is not None and not any(b.basis == "time_channel" for b in by_base):
-        by_base[channel_time_base(time_channel, len(time_channel), None, rate_hz)] = [time_channel]
+        by_base[channel_time_base(time_channel, count(time_channel, rows), rate_hz)] = [time_channel]
     if not by_base:
         return []
     main = max(by_base, key=lambda b: len(by_base[b]))
@@ -301,7 +331,7 @@ def plan_group(group: Any, lengths: dict[str, int], rate_hz: float | None) -> li
     for base, members in by_base.items():
         if base == main:
             continue
-        name = stem = f"{group.name}@{base.label()}"
+        name = stem = f"{group.name}@{base.label(main)}"
         n = 2
         while name in used:
             name, n = f"{stem}_{n}", n + 1
@@ -338,7 +368,17 @@ def _columns(channel: Any, values: Any) -> list[tuple[pa.Field, pa.Array]]:
     return [(_field(name, arr.type, unit, name), arr)]
 
 
-def _table(plan: StreamPlan, start: int, count: int, path: Path) -> pa.Table:
+def _values(channel: Any, start: int, count: int, tails: dict[str, np.ndarray]) -> Any:
+    """``count`` values of a channel from ``start``: npTDMS's, then its tail (see :class:`Recovery`)."""
+    tail = tails.get(channel.path)
+    if tail is None:
+        return channel.read_data(start, count)
+    n = len(channel)
+    head = channel.read_data(start, min(count, n - start)) if start < n else tail[:0]
+    return np.concatenate([head, tail[max(0, start - n) : start + count - n]])
+
+
+def _table(plan: StreamPlan, start: int, count: int, path: Path, tails: dict[str, np.ndarray]) -> pa.Table:
     """Rows ``start .. start+count-1`` of one stream as an Arrow table."""
     base = plan.time_base
     fields: list[pa.Field] = []
@@ -358,7 +398,7 @@ def _table(plan: StreamPlan, start: int, count: int, path: Path) -> pa.Table:
         for ch in plan.channels:
             if ch.name == base.time_channel:
                 continue
-            for field_, array in _columns(ch, ch.read_data(start, count)):
+            for field_, array in _columns(ch, _values(ch, start, count, tails)):
                 fields.append(field_)
                 arrays.append(array)
     except Exception as exc:  # npTDMS raises bare Exception for some damaged segments
@@ -391,49 +431,238 @@ def _open(path: Path, scan: SegmentScan) -> tuple[TdmsFile, io.BufferedReader | 
             raise CorruptRecord(path, NAME, f"npTDMS cannot parse the segment metadata: {exc}") from exc
 
 
-def _intended_lengths(tdms: TdmsFile) -> tuple[dict[str, int], dict[str, int]]:
-    """Channel path -> intended samples, and -> samples lost in an incomplete final segment."""
+@dataclass(frozen=True)
+class Recovery:
+    """What a file that ends inside its last segment still holds.
+
+    Attributes:
+        headline: which segment is incomplete and how much of its raw data is present.
+        readable: channel path -> samples that lie whole in the file and npTDMS reads.
+        promised: channel path -> samples the file's headers promise.
+        itemized: False when the lost segment's objects are unknown (the file ends inside its lead-in
+            or metadata): the notice is the headline alone.
+        tails: channel path -> the values after npTDMS's last one, read from the raw bytes (npTDMS
+            reads nothing of a cut chunk that holds a string channel).
+    """
+
+    headline: str
+    readable: dict[str, int]
+    promised: dict[str, int]
+    itemized: bool = True
+    tails: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _nptdms_counts(tdms: TdmsFile) -> tuple[dict[str, int], dict[str, int]]:
+    """Channel path -> samples npTDMS reads, and -> samples promised by npTDMS's account of the last
+    segment."""
     lengths = {ch.path: len(ch) for g in tdms.groups() for ch in g.channels()}
-    lost: dict[str, int] = {}
-    status = tdms.file_status
-    for path, seg in (status.channel_statuses or {}).items():
-        missing = int(seg.expected_length) - int(seg.read_length)
-        if missing > 0:
-            lost[path] = missing
-            lengths[path] = lengths.get(path, 0) + missing
-    return lengths, lost
+    promised = dict(lengths)
+    for path, seg in (tdms.file_status.channel_statuses or {}).items():
+        promised[path] = promised.get(path, 0) + max(0, int(seg.expected_length) - int(seg.read_length))
+    return lengths, promised
 
 
-def _damage_notices(path: Path, scan: SegmentScan, tdms: TdmsFile, lost: dict[str, int]) -> list[Notice]:
-    notices = []
-    if scan.bad_tag_at is not None:
-        notices.append(
-            Notice(
-                path,
-                NAME,
-                f"segment lead-in at byte {scan.bad_tag_at} has a bad tag: kept the {scan.segments} segments "
-                f"before it, lost the last {scan.size - scan.bad_tag_at} bytes of the file",
-            )
+def _add(total: dict[str, int], more: dict[str, int]) -> dict[str, int]:
+    for key, value in more.items():
+        total[key] = total.get(key, 0) + value
+    return total
+
+
+def _tails(
+    path: Path, tdms: TdmsFile, last: Segment, present: int, lengths: dict[str, int], readable: dict[str, int]
+) -> dict[str, np.ndarray]:
+    """The values of the cut chunk of contiguous data that npTDMS leaves unread although they lie
+    whole in the file: plain numeric channels without scaling, read as npTDMS reads raw values."""
+    channels = {ch.path: (g, ch) for g in tdms.groups() for ch in g.channels()}
+    tails: dict[str, np.ndarray] = {}
+    with path.open("rb") as handle:
+        for key, (offset, whole) in last.cut_chunk(present).items():
+            if key not in channels or lengths[key] + whole != readable.get(key):
+                continue
+            group, channel = channels[key]
+            nptype = channel.data_type.nptype
+            if nptype is None or get_scaling(channel.properties, group.properties, tdms.properties):
+                continue
+            dtype = nptype.newbyteorder(last.endian)
+            handle.seek(offset)
+            tails[key] = np.frombuffer(handle.read(whole * dtype.itemsize), dtype)
+    return tails
+
+
+def _layout_counts(last: Segment, earlier: list[Segment], size: int) -> tuple[str, dict, dict]:
+    """Headline, readable and promised samples per channel path, from the segments' own layout."""
+    prior: dict[str, int] = {}
+    for seg in earlier:
+        _add(prior, seg.values_in(seg.declared_bytes or 0))
+    present = max(0, size - last.data_start)
+    promised_bytes = last.promised_bytes(present)
+    readable = _add(dict(prior), last.values_in(min(present, promised_bytes)))
+    promised = _add(dict(prior), last.values_in(promised_bytes))
+    unrecorded = "" if last.declared_bytes is not None else "; the lead-in records no segment size"
+    headline = (
+        f"segment {last.number} of {last.number} incomplete "
+        f"({present:,} of {promised_bytes:,} bytes of raw data{unrecorded})"
+    )
+    return headline, readable, promised
+
+
+def _complete_before(count: int) -> str:
+    """``; the 2 segments before it are complete`` (nothing when there are none)."""
+    if count <= 0:
+        return ""
+    return (
+        "; the segment before it is complete"
+        if count == 1
+        else f"; the {count} segments before it are complete"
+    )
+
+
+def recover_cut_segment(path: Path, scan: SegmentScan, tdms: TdmsFile) -> Recovery:
+    """What ``path`` holds when it ends inside its last segment (``scan.cut_at`` is set): the
+    segments' layout decides what lies whole, npTDMS's counts bound it (the smaller is kept), and
+    the whole values of a cut chunk npTDMS does not read are read as tails."""
+    lengths, by_nptdms = _nptdms_counts(tdms)
+    if scan.cut_at is not None and scan.cut_at + LEAD_IN_BYTES > scan.size:
+        headline = (
+            f"the file ends inside the lead-in of segment {scan.segments + 1} ({scan.size - scan.cut_at} "
+            f"of {LEAD_IN_BYTES} bytes at byte {scan.cut_at:,}){_complete_before(scan.segments)}"
         )
-    if scan.cut_at is not None:
-        read_segments = len(tdms._reader._segments or ())
-        if read_segments < scan.segments or lost or read_segments == 0:
-            detail = (
-                f"lost {sum(lost.values())} samples ({len(lost)} channels) of it"
-                if read_segments == scan.segments
-                else "its metadata is incomplete, so all of its data were lost"
-            )
-        else:
-            detail = "all of its samples were recovered"
-        notices.append(
-            Notice(
-                path,
-                NAME,
-                f"file ends inside the segment starting at byte {scan.cut_at} (incomplete final segment, "
-                f"{scan.size} bytes): kept the complete segments; {detail}",
-            )
+        return Recovery(headline, lengths, lengths, itemized=False)
+    try:
+        segments = read_segments(path, scan.size)
+    except LayoutError as exc:
+        headline = (
+            f"segment {scan.segments} of {scan.segments} incomplete (the file ends at byte {scan.size:,}; "
+            f"counts by npTDMS, the layout could not be checked: {exc})"
         )
-    return notices
+        return Recovery(headline, lengths, by_nptdms)
+    last = segments[-1]
+    if not last.metadata_complete:
+        lost = "raw data" if last.declared_bytes is None else f"{last.declared_bytes:,} bytes of raw data"
+        headline = (
+            f"segment {last.number} of {last.number} incomplete (the file ends inside its metadata at byte "
+            f"{scan.size:,}): its {lost} cannot be read{_complete_before(last.number - 1)}"
+        )
+        return Recovery(headline, lengths, lengths, itemized=False)
+    headline, readable, promised = _layout_counts(last, segments[:-1], scan.size)
+    tails = _tails(path, tdms, last, max(0, scan.size - last.data_start), lengths, readable)
+    return Recovery(
+        headline,
+        {p: min(n, readable.get(p, n)) + len(tails.get(p, ())) for p, n in lengths.items()},
+        {p: max(promised.get(p, n), n) for p, n in lengths.items()},
+        tails=tails,
+    )
+
+
+def _channel_list(names: list[str]) -> str:
+    """Channel names for a notice: all of up to 6, else the first two, the last and the count."""
+    if len(names) <= 6:
+        return ", ".join(names)
+    return f"{names[0]}, {names[1]} … {names[-1]} ({len(names)} channels)"
+
+
+def _kept_rows(tdms: TdmsFile, plans: list[StreamPlan]) -> dict[str, int]:
+    """Channel path -> rows it has in the output streams (a time channel: as the time of its streams)."""
+    kept: dict[str, int] = {}
+    for plan in plans:
+        for ch in plan.channels:
+            kept[ch.path] = plan.time_base.length
+        if plan.time_base.time_channel is not None:
+            timer = tdms[plan.group][plan.time_base.time_channel].path
+            kept[timer] = max(kept.get(timer, 0), plan.time_base.length)
+    return kept
+
+
+def _cut_notice(path: Path, tdms: TdmsFile, recovery: Recovery, plans: list[StreamPlan]) -> Notice:
+    """One notice: the headline, then rows kept of rows promised, by channel (channels with equal
+    counts together, in file order)."""
+    kept = _kept_rows(tdms, plans)
+    classes: dict[tuple[int, int], list[str]] = {}
+    for group in tdms.groups():
+        for ch in group.channels():
+            promised = recovery.promised.get(ch.path, len(ch))
+            if _unsupported(ch) or promised == 0:
+                continue
+            classes.setdefault((kept.get(ch.path, 0), promised), []).append(f"{group.name}/{ch.name}")
+    total_kept = sum(k * len(names) for (k, _), names in classes.items())
+    total = sum(n * len(names) for (_, n), names in classes.items())
+    channels = sum(len(names) for names in classes.values())
+    detail = "; ".join(f"{k} of {n} rows of {_channel_list(names)}" for (k, n), names in classes.items())
+    if not classes or not recovery.itemized:
+        return Notice(path, NAME, recovery.headline)
+    lost = f", {total - total_kept} lost" if total > total_kept else ""
+    message = f"{recovery.headline}: kept {total_kept} of {total} values of {channels} channels{lost}"
+    return Notice(path, NAME, f"{message}: {detail}")
+
+
+def _bad_tag_notice(path: Path, scan: SegmentScan) -> Notice:
+    return Notice(
+        path,
+        NAME,
+        f"segment lead-in at byte {scan.bad_tag_at} has a bad tag: kept the {scan.segments} segments "
+        f"before it, lost the last {scan.size - (scan.bad_tag_at or 0)} bytes of the file",
+    )
+
+
+def _plan_streams(
+    path: Path, tdms: TdmsFile, recovery: Recovery | None, ctx: ReadContext
+) -> list[StreamPlan]:
+    """The streams of every group, in file order (unsupported channels left out with a notice)."""
+    rows = recovery.readable if recovery else {}
+    promised = recovery.promised if recovery else {}
+    rate_hz = ctx.options.get("tdms", {}).get("sample_rate_hz")
+    plans: list[StreamPlan] = []
+    for group in tdms.groups():
+        unsupported = [ch.name for ch in group.channels() if _unsupported(ch)]
+        if unsupported:
+            ctx.notices.append(
+                Notice(
+                    path,
+                    NAME,
+                    f"group {group.name!r}: skipped channels of unsupported data type {unsupported}",
+                )
+            )
+        plans.extend(plan_group(group, rows, promised, rate_hz))
+    return plans
+
+
+@dataclass
+class _Progress:
+    """Bytes of raw data read of those to read (by the channels' value sizes), reported to the
+    context every percent or so and at the end."""
+
+    ctx: ReadContext
+    total: int
+    done: int = 0
+    reported: int = 0
+
+    @staticmethod
+    def row_bytes(plan: StreamPlan) -> int:
+        """Bytes of one row of a stream's channels as stored (8 for strings and DAQmx raw data)."""
+        return sum(getattr(ch.data_type, "size", None) or 8 for ch in plan.channels)
+
+    @classmethod
+    def of(cls, ctx: ReadContext, plans: list[StreamPlan]) -> _Progress:
+        return cls(ctx, sum(cls.row_bytes(p) * p.time_base.length for p in plans))
+
+    def advance(self, plan: StreamPlan, rows: int) -> None:
+        self.done += self.row_bytes(plan) * rows
+        if self.done >= self.total or self.done - self.reported >= self.total / 100:
+            self.ctx.report_progress(self.done, self.total)
+            self.reported = self.done
+
+
+@dataclass
+class _Reading:
+    """What the streams of one file are read with: the context, chunk size (rows), progress, the
+    values read beyond npTDMS (see :class:`Recovery`) and the npTDMS warnings collected."""
+
+    path: Path
+    ctx: ReadContext
+    chunk_rows: int
+    progress: _Progress
+    tails: dict[str, np.ndarray]
+    warnings: list[str]
 
 
 def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
@@ -447,15 +676,20 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     tdms, view = _open(path, scan)
     warnings: list[str] = []
     try:
-        lengths, lost = _intended_lengths(tdms)
-        if not any(len(ch) for g in tdms.groups() for ch in g.channels()) and scan.cut_at is not None:
-            raise TruncatedFile(path, NAME, "file ends before any complete channel data", offset=scan.cut_at)
-        ctx.notices.extend(_damage_notices(path, scan, tdms, lost))
-        rate_hz = ctx.options.get("tdms", {}).get("sample_rate_hz")
+        recovery = recover_cut_segment(path, scan, tdms) if scan.cut_at is not None else None
+        plans = _plan_streams(path, tdms, recovery, ctx)
+        if recovery is not None:
+            notice = _cut_notice(path, tdms, recovery, plans)
+            if not plans:
+                raise TruncatedFile(path, NAME, f"no rows could be read: {notice.message}")
+            ctx.notices.append(notice)
+        if scan.bad_tag_at is not None:
+            ctx.notices.append(_bad_tag_notice(path, scan))
         chunk_rows = max(1, int(ctx.chunk_rows))
-        for group in tdms.groups():
-            for plan in plan_group(group, lengths, rate_hz):
-                yield from _read_stream(path, plan, group, chunk_rows, ctx, warnings)
+        tails = recovery.tails if recovery else {}
+        reading = _Reading(path, ctx, chunk_rows, _Progress.of(ctx, plans), tails, warnings)
+        for plan in plans:
+            yield from _read_stream(plan, tdms[plan.group], reading)
     finally:
         tdms.close()
         if view is not None:
@@ -464,51 +698,28 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             ctx.notices.append(Notice(path, NAME, f"npTDMS: {warnings[0][:200]} ({len(warnings)} warnings)"))
 
 
-def _read_stream(
-    path: Path, plan: StreamPlan, group: Any, chunk_rows: int, ctx: ReadContext, warnings: list[str]
-) -> Iterator[Chunk]:
-    """Chunks of one stream; npTDMS warnings raised while reading go to ``warnings``."""
-    members = list(plan.channels)
-    if plan.time_base.basis == "time_channel":
-        members.append(group[plan.time_base.time_channel])
-        plan = StreamPlan(plan.name, plan.group, tuple(members), plan.time_base)
-    unsupported = [ch for ch in members if _unsupported(ch)]
-    if unsupported:
-        ctx.notices.append(
-            Notice(
-                path,
-                NAME,
-                f"stream {plan.name!r}: skipped channels of unsupported data type "
-                f"{[ch.name for ch in unsupported]}",
-            )
-        )
-        members = [ch for ch in members if not _unsupported(ch)]
-        plan = StreamPlan(plan.name, plan.group, tuple(members), plan.time_base)
-    if not [ch for ch in members if ch.name != plan.time_base.time_channel]:
-        return
-    rows = min(len(ch) for ch in members)
-    if rows < plan.time_base.length or any(len(ch) != rows for ch in members):
-        ctx.notices.append(
-            Notice(
-                path,
-                NAME,
-                f"stream {plan.name!r}: channels cut short at the end of the file; kept {rows} "
-                f"rows of {plan.time_base.length}",
-            )
-        )
+def _read_stream(plan: StreamPlan, group: Any, reading: _Reading) -> Iterator[Chunk]:
+    """Chunks of one stream (``plan.time_base.length`` rows)."""
     if plan.time_base.basis == "sample_index":
-        ctx.notices.append(
+        reading.ctx.notices.append(
             Notice(
-                path,
+                reading.path,
                 NAME,
                 f"stream {plan.name!r} has no waveform timing and no time channel: time_ns is "
                 "the sample index (set [tdms] sample_rate_hz in the config for relative time)",
             )
         )
-    for start in range(0, rows, chunk_rows):
+    members = plan
+    if plan.time_base.basis == "time_channel":
+        timer = group[plan.time_base.time_channel]
+        members = StreamPlan(plan.name, plan.group, (*plan.channels, timer), plan.time_base)
+    rows = plan.time_base.length
+    for start in range(0, rows, reading.chunk_rows):
+        count = min(reading.chunk_rows, rows - start)
         with _captured_warnings() as found:
-            table = _table(plan, start, min(chunk_rows, rows - start), path)
-        warnings.extend(found)
+            table = _table(members, start, count, reading.path, reading.tails)
+        reading.warnings.extend(found)
+        reading.progress.advance(plan, count)
         yield Chunk(plan.name, table)
 
 

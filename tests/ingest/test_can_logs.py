@@ -102,9 +102,22 @@ def test_real_blf_against_python_can(path: Path) -> None:
         # validDataBytes = 64; python-can pads with zeros, we keep the 48 bytes in the file.
         assert all(len(d) == 48 for d in table.column("data").to_pylist())
         assert all(bytes(m.data)[48:] == bytes(16) for m in messages)
-        assert any("fewer data bytes" in n.message for n in ctx.notices)
+        assert any(
+            "22 CAN frames of 22 have payloads cut short" in n.message
+            and "end after 48 of their 64 payload bytes" in n.message
+            for n in ctx.notices
+        )
         for m in messages:
             m.data = m.data[:48]
+    if path.name == "test_CanFdMessage64.blf":
+        # Flags 0x77777777 set both "remote (only CAN)" and EDL: an FD frame, which has no remote form.
+        # python-can calls it remote and drops the 64 data bytes (and would keep 8 of them and pad
+        # zeros because of extDataOffset 0x50); vector_blf's test of this file expects data[i] == i.
+        assert table.column("data").to_pylist() == [bytes(range(64))] * 2
+        assert table.column("is_remote").to_pylist() == [False, False]
+        assert all(m.is_remote_frame and not m.data for m in messages)
+        for m in messages:
+            m.is_remote_frame, m.data = False, bytearray(range(64))
     assert_matches(table, messages)
 
 
@@ -482,6 +495,17 @@ def test_written_candump_against_python_can(tmp_path: Path) -> None:
     assert errors.sum() == sum(m.is_error_frame for m in messages) == 50
     buses = table.filter(pa.array(~errors)).column("bus").to_pylist()
     assert buses == [int(m.channel.removeprefix("vcan")) for m in messages if not m.is_error_frame]
+
+
+@pytest.mark.parametrize("last", ["123#R", "123#12", "18FEF100#0102"])
+def test_candump_long_fd_frame_then_short_last_line(tmp_path: Path, last: str) -> None:
+    """A 64-byte FD frame's token is longer than the block's padding: a short token after it, at the
+    end of the block, was read past the end of the buffer (IndexError: the file failed)."""
+    path = tmp_path / "fd.log"
+    path.write_text(f"(1700000000.000100) can1 123##1{'AB' * 64}\n(1700000000.000200) can0 {last}\n")
+    table, _ = read(CANDUMP_READER, path)
+    assert_matches(table, list(can.CanutilsLogReader(path)), bus_offset=None)
+    assert table.column("bus").to_pylist() == [1, 0]
 
 
 @needs_real

@@ -291,14 +291,16 @@ def _compare(chunks: list[Chunk], frames: pa.Table, db: Database, check_referenc
     assert sorted(chunk.stream for chunk in chunks) == sorted(expected)
     payloads = frames.column("data").to_pylist()
     times = frames.column("time_ns").to_pylist()
+    buses = frames.column("bus").to_pylist()
     stats: Counter = Counter()
     for chunk in chunks:
         message = message_of[chunk.stream]
         rows = expected[chunk.stream]
         table = chunk.table
-        assert table.column_names == ["time_ns", *(s.name for s in message.signals)]
+        assert table.column_names == ["time_ns", "bus", *(s.name for s in message.signals)]
         assert table.column("time_ns").to_pylist() == [times[row] for row in rows]
-        columns = {name: table.column(name).to_pylist() for name in table.column_names[1:]}
+        assert table.column("bus").to_pylist() == [buses[row] for row in rows]
+        columns = {name: table.column(name).to_pylist() for name in table.column_names[2:]}
         for position, row in enumerate(rows):
             data = payloads[row]
             reference = _cantools(message, data)
@@ -568,6 +570,7 @@ def test_signed_multiplexer_compares_its_signed_value(tmp_path: Path) -> None:
     )
     assert chunk.table.to_pydict() == {
         "time_ns": [0, 1],
+        "bus": [0, 0],
         "Mux": [-56.0, 3.0],
         "Small": [None, 9.0],
         "Large": [None, None],
@@ -593,7 +596,13 @@ def test_scaled_multiplexer_selects_by_raw_value(tmp_path: Path) -> None:
     cantools_says = _cantools(_cantools_db(path).get_message_by_name("ScaledMux"), payload)
     assert cantools_says == {"Page": 2.0, "Two": 42.0}
     (chunk,) = DbcDecoder.from_files([path]).decode(_frames([301], [False], [payload]))
-    assert chunk.table.to_pydict() == {"time_ns": [0], "Page": [2.0], "One": [42.0], "Two": [None]}
+    assert chunk.table.to_pydict() == {
+        "time_ns": [0],
+        "bus": [0],
+        "Page": [2.0],
+        "One": [42.0],
+        "Two": [None],
+    }
 
 
 def test_protocol_type_j1939_without_frame_format(tmp_path: Path) -> None:
@@ -661,7 +670,8 @@ def test_schema_is_the_same_whichever_signals_are_present() -> None:
         b"frame_id": b"0x123456",
         b"time_reference": b"unix",
     }
-    assert [f.type for f in first.schema] == [pa.int64()] + [pa.float64()] * 12
+    assert [f.type for f in first.schema] == [pa.int64(), pa.int32()] + [pa.float64()] * 12
+    assert first.schema.field("bus").metadata[b"unit"] == b""
     assert first.column("BIT_L").to_pylist() == [1.0] and first.column("BIT_K").to_pylist() == [None]
     assert second.column("BIT_L").to_pylist() == [1.0, None]
     assert second.column("BIT_K").to_pylist() == [1.0, None]
@@ -669,12 +679,12 @@ def test_schema_is_the_same_whichever_signals_are_present() -> None:
 
 
 @needs_real
-def test_time_reference_copied_and_bus_ignored() -> None:
+def test_time_reference_copied_and_bus_kept_per_row() -> None:
     decoder = DbcDecoder.from_files([REAL / "dbc" / "cantools" / "motohawk.dbc"])
     frames = _frames([496, 496], [False, False], [bytes(8)] * 2, bus=[0, 3], time_reference=b"relative")
     (chunk,) = decoder.decode(frames)
     assert chunk.table.schema.metadata[b"time_reference"] == b"relative"
-    assert chunk.table.num_rows == 2
+    assert chunk.table.column("bus").to_pylist() == [0, 3]  # one stream, the rows of both buses
     (chunk,) = decoder.decode(_frames([496], [False], [bytes(8)], time_reference=None))
     assert chunk.table.schema.metadata[b"time_reference"] == b"unix"
 
@@ -693,7 +703,7 @@ def test_chunked_sliced_and_empty_inputs() -> None:
     assert decoder.decode(frames.slice(0, 0)) == []
     with_nulls = frames.set_column(8, "data", pa.array([None] * frames.num_rows, pa.binary()))
     chunks = decoder.decode(with_nulls)
-    assert chunks and all(chunk.table.column(1).null_count == chunk.table.num_rows for chunk in chunks)
+    assert chunks and all(chunk.table.column(2).null_count == chunk.table.num_rows for chunk in chunks)
 
 
 def test_first_dbc_wins_and_duplicate_names_get_the_id(tmp_path: Path) -> None:
@@ -706,13 +716,13 @@ def test_first_dbc_wins_and_duplicate_names_get_the_id(tmp_path: Path) -> None:
     )
     frames = _frames([100, 200], [False, False], [b"\x05", b"\x01\x02"])
     chunks = DbcDecoder.from_files([first, second]).decode(frames)
-    assert [(c.stream, c.table.column_names, c.table.column(1).to_pylist()) for c in chunks] == [
-        ("Alpha", ["time_ns", "A"], [5.0]),
-        ("Alpha_0xc8", ["time_ns", "C"], [513.0]),
+    assert [(c.stream, c.table.column_names, c.table.column(2).to_pylist()) for c in chunks] == [
+        ("Alpha", ["time_ns", "bus", "A"], [5.0]),
+        ("Alpha_0xc8", ["time_ns", "bus", "C"], [513.0]),
     ]
     assert DbcDecoder.from_files([second, first]).message_names == ("Beta", "Alpha", "Alpha_0x64")
     chunks = DbcDecoder.from_files([second, first]).decode(frames)
-    assert [(c.stream, c.table.column(1).to_pylist()) for c in chunks] == [
+    assert [(c.stream, c.table.column(2).to_pylist()) for c in chunks] == [
         ("Beta", [10.0]),
         ("Alpha", [513.0]),
     ]

@@ -91,7 +91,7 @@ def test_roles_are_in_si_units(campaign: Path, ingested: Path):
     speed = _stream(ingested, run, "roles.vbox.velocity").column("vehicle.speed").to_numpy()
     assert np.median(speed) == pytest.approx(13.41, rel=0.03)
     wheel = _stream(ingested, run, "roles.WheelSpeeds").column("FR.wheel_speed").to_numpy()
-    assert np.median(wheel) == pytest.approx(13.41, rel=0.03)
+    assert np.median(wheel) == pytest.approx(omega, rel=0.03)  # rad/s
 
 
 def test_can_clock_offset_is_found_within_one_millisecond(campaign: Path, ingested: Path):

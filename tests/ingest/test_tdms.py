@@ -234,10 +234,14 @@ def test_truncated_copies_recover_or_raise(tmp_path: Path) -> None:
             assert exc.path == copy and exc.reader == "tdms"
             assert cut < 1000
             continue
-        assert any("ends inside the segment" in n.message for n in ctx.notices), cut
-        assert 0 < streams["A"].num_rows < whole["A"].num_rows or cut > len(data) - 100
+        (notice,) = [n for n in ctx.notices if "incomplete" in n.message]
+        assert " lost: " in notice.message, cut
+        assert 0 < streams["A"].num_rows <= whole["A"].num_rows
+        assert streams["A"].num_rows < whole["A"].num_rows or cut > len(data) - 600
         kept = streams["A"].num_rows
-        np.testing.assert_array_equal(streams["A"].column("fast1").to_numpy(), np.arange(float(kept)))
+        first = streams["A"].schema.names[1]
+        expected = np.arange(float(kept)) * (1 if first == "fast1" else -1)
+        np.testing.assert_array_equal(streams["A"].column(first).to_numpy(), expected)
 
 
 def test_bad_tag_first_segment_raises_and_later_segment_recovers(tmp_path: Path) -> None:

@@ -103,7 +103,7 @@ def _campaign_like_run(staging: Path, relative_daq: bool = False) -> None:
 SPECS = (
     RoleSpec("FR.encoder", "FR_Enc"),
     RoleSpec("FR.acc_radial", "DAQ/FR_Acc_Z", scale=-981.0, unit="m/s^2"),
-    RoleSpec("FR.wheel_speed", "WheelSpeeds.WS_FR", scale=1 / 3.6, unit="m/s"),
+    RoleSpec("FR.wheel_speed", "WheelSpeeds.WS_FR", unit="km/h", radius_m=0.3075),
 )
 
 
@@ -125,7 +125,7 @@ def test_roles_are_scaled_and_aligned_to_the_daq_clock(tmp_path: Path, relative_
     wheel = pq.read_table(staging / "stream=roles.WheelSpeeds" / "roles.parquet")
     first_can = (0.004 * 1e9) + (0 if relative_daq else START_NS)
     assert abs(wheel.column("time_ns")[0].as_py() - first_can) < 1e6
-    assert wheel.column("FR.wheel_speed").to_numpy().mean() == pytest.approx(42.0 * 0.3075, rel=0.01)
+    assert wheel.column("FR.wheel_speed").to_numpy().mean() == pytest.approx(42.0, rel=0.01)  # rad/s
 
 
 def test_ambiguous_and_missing_channels_are_configuration_errors(tmp_path: Path):
