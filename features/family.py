@@ -66,6 +66,7 @@ class WheelSignals:
     encoder_options: dict
     encoder_index: np.ndarray | None = None
     relative_time: bool = False
+    n_samples: int = 0  # samples of the whole record (a schema's arrays are empty), 0: unknown
 
 
 class RoleData(Protocol):
@@ -102,7 +103,8 @@ class FamilyContext:
 
     ``radius_m``: wheel -> nominal radius, m; ``clip_m_s2``: wheel -> axis -> the ADC full scale in
     m/s^2 (None: unknown); ``mains_hz``: the DAQ's mains hum, Hz; ``noise``: the roles of the
-    campaign's standstill record, for SNRs (None: there is none).
+    campaign's standstill record, for SNRs (None: there is none); ``progress(what, fraction)``:
+    told how far a long computation is (None: nobody listens).
     """
 
     params: FeatureParams = field(default_factory=FeatureParams)
@@ -110,6 +112,7 @@ class FamilyContext:
     clip_m_s2: Mapping[str, Mapping[str, float | None]] = field(default_factory=dict)
     mains_hz: float | None = None
     noise: RoleData | None = None
+    progress: Callable[[str, float], None] | None = None
 
 
 Compute = Callable[[RoleData, str, FamilyContext], dict[str, pa.Table]]

@@ -184,7 +184,7 @@ def compute(data: RoleData, wheel: str, context: FamilyContext) -> dict[str, pa.
     chunk, margin = int(CHUNK_S * fs), int(MARGIN_S * fs)
     rev_parts, mode_parts = [], []
     power_sum: dict[str, float] = {}
-    power_n = 0
+    power_n = done = 0
     time0 = None
     for signals, core_lo, core_hi in data.wheel_chunks(wheel, chunk, margin):
         time0 = int(signals.time_ns[core_lo]) if time0 is None else time0
@@ -203,11 +203,14 @@ def compute(data: RoleData, wheel: str, context: FamilyContext) -> dict[str, pa.
         starts = modes_table.column("t_start_ns").to_numpy()
         mode_parts.append(modes_table.filter(pa.array((starts >= t_lo) & (starts < t_hi))))
         powers = band_powers(signals, core_lo, core_hi)
+        n = core_hi - core_lo
         if powers is not None:
-            n = core_hi - core_lo
             for axis, value in powers.items():
                 power_sum[axis] = power_sum.get(axis, 0.0) + value * n
             power_n += n
+        done += n
+        if context.progress is not None and template.n_samples:
+            context.progress(f"tire {wheel}", done / template.n_samples)
     if not rev_parts:
         raise RolesMissing(f"{data.run_id}: the roles of wheel {wheel} hold no samples")
     revs = _concat(rev_parts)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -74,14 +75,20 @@ def noise_record(out: Path, config: CampaignConfig) -> str | None:
     return None
 
 
-def family_context(out: Path, config: CampaignConfig, noise_run: str | None) -> fam.FamilyContext:
-    """The plain values of ``config`` the families use."""
+def family_context(
+    out: Path,
+    config: CampaignConfig,
+    noise_run: str | None,
+    progress: Callable[[str, float], None] | None = None,
+) -> fam.FamilyContext:
+    """The plain values of ``config`` the families use (and who hears of their progress)."""
     return fam.FamilyContext(
         params=feature_params(config),
         radius_m={name: wheel.radius_m for name, wheel in config.wheels.items()},
         clip_m_s2={wheel: _clip_levels(config, wheel) for wheel in fam.WHEELS},
         mains_hz=config.daq_mains_hz,
         noise=None if noise_run is None else IngestedRoles.of(out, noise_run),
+        progress=progress,
     )
 
 
@@ -121,14 +128,20 @@ def _publish(out: Path, run_id: str, tables: dict[str, dict[str, pa.Table]]) -> 
         swap_in(staging, root / f"run={run_id}")
 
 
-def features_for_run(out: Path, run_id: str, config: CampaignConfig, noise_run: str | None) -> RunFeatures:
+def features_for_run(
+    out: Path,
+    run_id: str,
+    config: CampaignConfig,
+    noise_run: str | None,
+    progress: Callable[[str, float], None] | None = None,
+) -> RunFeatures:
     """Run the families the roles of one ingested run allow and write their tables.
 
     A family that raises :class:`features.family.RolesMissing` (its roles are there but unusable,
     e.g. not on one time base) fails the run with that message; the tables are written only when
     every planned family succeeded.
     """
-    context = family_context(out, config, noise_run)
+    context = family_context(out, config, noise_run, progress)
     data = IngestedRoles.of(out, run_id)
     result = RunFeatures(run_id, families=fam.plan(data.roles(), FAMILIES))
     tables: dict[str, dict[str, pa.Table]] = {}

@@ -136,6 +136,10 @@ def load_wheel_schema(run_folder: Path, wheel: str) -> WheelSignals:
         options,
         empty if has_index else None,
         (schema.metadata or {}).get(b"time_reference") == b"relative",
+        sum(
+            pq.ParquetFile(p).metadata.num_rows
+            for p in sorted(where[f"{wheel}.acc_radial"].glob("*.parquet"))
+        ),
     )
 
 

@@ -241,7 +241,8 @@ class _Runner:
             return
         fingerprint = features_fingerprint(self.manifest, self.campaign, run, self.noise)
         why = self.manifest.needs(run, "features", fingerprint)
-        args = (self.out, run, self.campaign.config, self.noise)
+        label = "" if isinstance(self.progress, Silent) else f"[features {self.position[run]}] {run}"
+        args = (self.out, run, self.campaign.config, self.noise, label)
         if not self._decide(run, "features", fingerprint, why, features_task, *args):
             self.run_report(run)
 

@@ -78,15 +78,23 @@ def ingest_task(
 
 
 def features_task(
-    out: Path, run: str, config: CampaignConfig, noise: str | None, expected_version: str | None = None
+    out: Path,
+    run: str,
+    config: CampaignConfig,
+    noise: str | None,
+    label: str = "",
+    expected_version: str | None = None,
 ) -> TaskOutcome:
-    """The features of one ingested run into ``OUT/features/<table>/run=<run>/``."""
+    """The features of one ingested run into ``OUT/features/<table>/run=<run>/``; a long one prints
+    its progress to this process's stderr, headed ``label`` (empty: silent)."""
     _check_code("features", expected_version)
 
     def work() -> str:
         from pipeline.features_stage import features_for_run
+        from pipeline.progress import WithinItem
 
-        return "; ".join(features_for_run(out, run, config, noise).errors)
+        progress = WithinItem(label) if label else None
+        return "; ".join(features_for_run(out, run, config, noise, progress).errors)
 
     return _timed(work)
 

@@ -23,7 +23,13 @@ def test_sliced_run_equals_whole_run(demo_campaign, monkeypatch):
     whole = {w: _revolutions(demo_campaign, run, w) for w in ("FR", "RL")}
     monkeypatch.setattr(tire, "CHUNK_S", 2.5)
     monkeypatch.setattr(tire, "MARGIN_S", 0.8)
-    features_stage.features_for_run(demo_campaign.out, run, config, noise)
+    seen: dict[str, list[float]] = {}
+    features_stage.features_for_run(
+        demo_campaign.out, run, config, noise, lambda what, f: seen.setdefault(what, []).append(f)
+    )
+    assert sorted(seen) == ["tire FR", "tire RL"]
+    for fractions in seen.values():  # one report per slice, increasing to the whole record
+        assert len(fractions) > 3 and fractions == sorted(fractions) and fractions[-1] == 1.0
     for wheel, reference in whole.items():
         sliced = _revolutions(demo_campaign, run, wheel)
         assert len(sliced) == len(reference) > 100

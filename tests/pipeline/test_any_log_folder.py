@@ -161,3 +161,30 @@ def test_families_table_has_a_unit_on_every_column(tmp_path):
     schema = pq.read_schema(path)
     assert schema.names == ["family", "wheel", "status", "reason", "tables"]
     assert all(b"unit" in (schema.field(n).metadata or {}) for n in schema.names)
+
+
+def test_a_wrong_channel_is_exit_2_from_every_command_and_publishes_nothing(
+    tmp_path, capsys, pinned_code_versions
+):
+    logdir = tmp_path / "logs"
+    (logdir / "kona").mkdir(parents=True)
+    for name in RUNS["kona_candump"]:
+        shutil.copy2(REAL / name, logdir / "kona")
+    (logdir / "campaign.toml").write_text(
+        '[channels]\n"vehicle.speed" = { channel = "CLU11.No_Such_Signal" }\n'
+    )
+    for command in (["ingest"], ["run", "--workers", "1"]):
+        out = tmp_path / f"out_{command[0]}"
+        assert main([command[0], str(logdir), "--out", str(out), *command[1:]]) == 2, command
+        err = capsys.readouterr().err
+        assert "vehicle.speed" in err and "No_Such_Signal" in err, err
+        assert not (out / "ingested" / "run=kona").exists(), command
+    again = ["run", str(logdir), "--out", str(tmp_path / "out_run"), "--workers", "1"]
+    assert main(again) == 2
+    assert "configuration error" in capsys.readouterr().out
+    (logdir / "campaign.toml").write_text(
+        '[channels]\n"vehicle.speed" = { channel = "CLU11.CF_Clu_Vanz", unit = "km/h" }\n'
+    )
+    assert main(again) == 0
+    (path,) = (tmp_path / "out_run" / "ingested" / "run=kona").glob("stream=roles.*/*.parquet")
+    assert pq.read_schema(path).field("vehicle.speed").metadata[b"unit"] == b"m/s"
