@@ -161,9 +161,11 @@ def _ingest(args: argparse.Namespace) -> int:
                 print(f"    skipped {source.relative_name}: {source.error}")
         for notice in outcome.ingest.notices:
             print(f"    note: {notice.path.name} ({notice.reader}): {notice.message}")
-        for error in outcome.roles.errors:
+        for reason in outcome.configuration_errors:
             config_errors += 1
-            print(f"tirepipe: configuration error in run {outcome.run_id}: {error.reason}", file=sys.stderr)
+            print(f"tirepipe: configuration error in run {outcome.run_id}: {reason}", file=sys.stderr)
+        if outcome.ingest.failures and outcome.roles.errors:
+            print(f"tirepipe: error: run {outcome.run_id}: {outcome.errors()[-1]}", file=sys.stderr)
         for offset in outcome.roles.offsets:
             if offset.source_file != outcome.roles.reference:
                 state = "applied" if offset.applied else "not applied"

@@ -17,6 +17,7 @@ from ingest.writer import publish_run, staging_folder
 from pipeline.config import CampaignConfig, load_config
 
 CONFIG_FILE = "campaign.toml"
+CONFIGURATION_ERROR = "configuration error: "  # how a stage's error text starts when campaign.toml is wrong
 SOURCES_FILE = "sources.json"
 
 
@@ -25,6 +26,21 @@ class RunOutcome:
     run_id: str
     ingest: RunIngest
     roles: RolesResult = field(default_factory=RolesResult)
+
+    @property
+    def configuration_errors(self) -> list[str]:
+        """The roles whose channel is wrong, when that is the configuration's fault: none while a
+        file of the run failed (the channels may be in it; the file's error is what to fix)."""
+        return [] if self.ingest.failures else [e.reason for e in self.roles.errors]
+
+    def errors(self) -> list[str]:
+        """What failed the run, the configuration's errors first."""
+        errors = [f"{CONFIGURATION_ERROR}{reason}" for reason in self.configuration_errors]
+        errors += [s.error or f"{s.relative_name} failed" for s in self.ingest.failures]
+        if self.ingest.failures and self.roles.errors:
+            missing = sorted(e.reason.split(":", 1)[0].removeprefix("role ") for e in self.roles.errors)
+            errors.append(f"roles not built, their channels are not ingested: {', '.join(missing)}")
+        return errors
 
 
 def run_folders(logdir: Path) -> list[Path]:

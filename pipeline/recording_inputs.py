@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.config import ConfigError
+from pipeline.overview_inputs import IngestedStreams
 from pipeline.roles_io import RolesMissing, WheelSignals, instrumented_wheels, load_roles, load_wheel
 from reports.inputs import ReportInputs
 from reports.recording import VEHICLE_ROLES, WheelData, maneuver_windows, recording_options, truth_frame
@@ -58,9 +59,14 @@ def vehicle_series(run_folder: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]
 
 
 def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any]:
-    """Keyword arguments of :func:`reports.recording.write_recording` for ``run``."""
+    """Keyword arguments of :func:`reports.recording.write_recording` for ``run``: its wheels,
+    vehicle roles, features, modes, truth, the level-of-detail options and every ingested stream
+    (:class:`pipeline.overview_inputs.IngestedStreams`)."""
     folder = out / "ingested" / f"run={run}"
-    revs = inputs.revolutions[inputs.revolutions.run == run]
+    revs = inputs.revolutions
+    revs = (
+        revs[revs.run == run] if not revs.empty else pd.DataFrame(columns=["wheel", "t_start_ns", "t_end_ns"])
+    )
     wheels = {}
     for wheel in instrumented_wheels(folder):
         try:
@@ -84,5 +90,6 @@ def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any
         "modes": modes,
         "truth": truth_frame(revs),
         "full_rate_windows_s": windows,
+        "streams": IngestedStreams(folder),
         **options,
     }

@@ -129,7 +129,8 @@ def _vehicle_targets(revs: pd.DataFrame, out: Path) -> pd.DataFrame:
 
 
 def load_report_inputs(out: Path, runs: Sequence[str] | None = None) -> ReportInputs:
-    """The features of ``out`` joined with their targets, plus the run conditions.
+    """The features of ``out`` joined with their targets, plus the run conditions and the feature
+    families of each run (``OUT/features/families/``; empty tables where the features stage wrote none).
 
     ``runs``: only these runs' features (a run's page and recording need nothing else); the
     conditions of every configured run are kept.
@@ -160,5 +161,11 @@ def load_report_inputs(out: Path, runs: Sequence[str] | None = None) -> ReportIn
             for run, wheel in zip(revs.run, revs.wheel, strict=True)
         ]
     return ReportInputs(
-        revs, _table(out, "modes", runs), _table(out, "quality", runs), conditions, config, reference
+        revs,
+        _table(out, "modes", runs),
+        _table(out, "quality", runs),
+        conditions,
+        config,
+        reference,
+        _table(out, "families", runs),
     )

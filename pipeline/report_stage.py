@@ -1,4 +1,6 @@
-"""The report stage: ``OUT/features/`` -> ``OUT/reports/`` (regressions, HTML) and ``OUT/recordings/``.
+"""The report stage: ``OUT/ingested/`` + ``OUT/features/`` -> ``OUT/reports/`` (regressions, HTML) and
+``OUT/recordings/``. Every ingested run gets its page (its overview first, then its tire sections
+where it has tire features) and its recording, with or without features.
 
 Two kinds of task, which an executor (:mod:`pipeline.executors`) may run in parallel: one per run
 (its page and its Rerun recording, from that run's data alone: a new run costs one page and one
@@ -20,6 +22,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline.errors import UsageError
+from pipeline.overview_inputs import overview_summary, run_overview
 from pipeline.report_inputs import load_report_inputs
 from pipeline.roles_io import load_roles, load_wheel
 
@@ -102,14 +105,17 @@ class CampaignReport:
 
 def write_campaign_report(out: Path, run_pages_elsewhere: Sequence[str] = ()) -> CampaignReport:
     """The campaign part of ``OUT/reports/``: regressions, classifier and alignment tables, notes,
-    ``index.html``, and the page of every configured run not in ``run_pages_elsewhere`` (runs
-    without logs: their page says so). Each file is written to a temporary file and renamed.
+    ``index.html`` (with a line per ingested run), and the page of every run not in
+    ``run_pages_elsewhere`` (runs without logs: their page says so). Each file is written to a
+    temporary file and renamed. Works without any feature table (every table then empty).
 
-    A task: it reads every run's features and their targets.
+    A task: it reads every run's features and their targets, and the footers of the ingested streams.
     """
     from reports import html, regressions
 
     inputs = load_report_inputs(out)
+    ingested = ingested_runs(out)
+    runs_summary = overview_summary(out, ingested)
     regs = regressions.regressions(inputs)
     summary, confusion = regressions.pressure_classifier(inputs)
     alignment = regressions.alignment_table(inputs)
@@ -127,18 +133,22 @@ def write_campaign_report(out: Path, run_pages_elsewhere: Sequence[str] = ()) ->
         ).encode(),
     }
     elsewhere = set(run_pages_elsewhere)
-    for run in html.report_runs(inputs):
+    for run in html.report_runs(inputs, runs_summary):
         if run not in elsewhere:
-            page = html.render_run_page(inputs, run, regs, clock_offsets(out, run), IngestedSignals(out))
+            view = run_overview(out, run) if run in ingested else None
+            page = html.render_run_page(
+                inputs, run, regs, clock_offsets(out, run), IngestedSignals(out), run_overview=view
+            )
             files[html.run_page_name(run)] = page.encode()
-    files["index.html"] = html.render_index(inputs, regs, extra).encode()  # last: it links the rest
+    index = html.render_index(inputs, regs, extra, summary=runs_summary)
+    files["index.html"] = index.encode()  # last: it links the rest
     for name, data in files.items():
         _publish_file(out / REPORTS_DIR / name, data)
     classifier = (
         f"accuracy {summary.get('accuracy', float('nan')):.2f} over {summary.get('n_windows', 0)} windows"
         f" ({summary.get('method', '')})"
-        if summary
-        else "no steady windows at equal speed"
+        if summary.get("n_windows")
+        else "no straight runs at two or more pressures at one speed"
     )
     names = tuple(f"{REPORTS_DIR}/{name}" for name in files)
     return CampaignReport(names, {"ltr": ltr, "pressure classifier": classifier})
@@ -152,8 +162,9 @@ def run_report_files(run: str) -> tuple[str, str]:
 
 
 def write_run_report(out: Path, run: str) -> tuple[str, ...]:
-    """The page of ``run`` (with the regressions fitted on this run alone, the same rows as the
-    campaign's) and its Rerun recording, each to a temporary file renamed into place.
+    """The page of ``run`` (its overview, then the regressions fitted on this run alone, the same rows
+    as the campaign's) and its Rerun recording, each to a temporary file renamed into place. A run
+    without feature tables gets its overview and a recording of its ingested streams.
 
     A task: it reads only this run's features and signals. Returns the files written.
     """
@@ -163,7 +174,10 @@ def write_run_report(out: Path, run: str) -> tuple[str, ...]:
     inputs = load_report_inputs(out, [run])
     regs = regressions.regressions(inputs)
     page_name, recording_name = run_report_files(run)
-    page = html.render_run_page(inputs, run, regs, clock_offsets(out, run), IngestedSignals(out))
+    view = run_overview(out, run)
+    page = html.render_run_page(
+        inputs, run, regs, clock_offsets(out, run), IngestedSignals(out), run_overview=view
+    )
     _publish_file(out / page_name, page.encode())
     final = out / recording_name
     final.parent.mkdir(parents=True, exist_ok=True)
@@ -182,10 +196,11 @@ def ingested_runs(out: Path) -> list[str]:
 
 
 def build_all(out: Path) -> ReportOutcome:
-    """``tirepipe report OUT``: the campaign report, then every ingested run's page and recording."""
-    if not (out / "features").is_dir():
-        raise UsageError(f"{out / 'features'} does not exist: run 'tirepipe features' first")
+    """``tirepipe report OUT``: the campaign report, then every ingested run's page and recording
+    (with or without ``OUT/features``)."""
     runs = ingested_runs(out)
+    if not runs:
+        raise UsageError(f"no ingested run in {out / 'ingested'}: run 'tirepipe ingest' first")
     campaign = write_campaign_report(out, runs)
     written, seconds = [], {}
     for run in runs:

@@ -22,6 +22,7 @@ from pipeline.config import check_run_folders
 from pipeline.executors import SerialExecutor, slots
 from pipeline.ingest_stage import (
     CONFIG_FILE,
+    CONFIGURATION_ERROR,
     keep_config,
     keep_sources,
     run_folders,
@@ -41,7 +42,6 @@ from pipeline.stage_inputs import (
     run_report_fingerprint,
 )
 from pipeline.tasks import (
-    CONFIGURATION_ERROR,
     TaskOutcome,
     campaign_report_task,
     features_task,

@@ -18,8 +18,6 @@ from pipeline import versions
 from pipeline.config import CampaignConfig
 from pipeline.errors import PipelineError
 
-CONFIGURATION_ERROR = "configuration error: "  # how a task's error text starts when campaign.toml is wrong
-
 
 class CodeMismatch(PipelineError):
     """A worker's stage code differs from the client's."""
@@ -70,9 +68,7 @@ def ingest_task(
         from pipeline.progress import WithinItem
 
         outcome = ingest_one_run(run_dir, out, config, WithinItem(label) if label else None)
-        errors = [f"{CONFIGURATION_ERROR}{e.reason}" for e in outcome.roles.errors]  # first: exit code 2
-        errors += [s.error or f"{s.relative_name} failed" for s in outcome.ingest.failures]
-        return "; ".join(errors)
+        return "; ".join(outcome.errors())
 
     return _timed(work)
 

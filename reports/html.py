@@ -5,9 +5,14 @@
 images as base64 PNG data URIs (:mod:`reports.plots`), reference nothing on the network and use no
 JavaScript, so they open from disk anywhere.
 
-Numbers in tables are the DataFrame values written with :func:`format_value` (integers exactly,
-floats to 7 significant digits), so a reader (or a test) can parse a table back and compare it to
-the frame it came from.
+Every run page opens with the run's overview (:mod:`reports.overview`, from its ingested streams
+alone, when the pipeline passes one), then the tire sections where the run has tire features. The
+campaign page lists every ingested run on one line and, without tire features, says which feature
+family ran where instead of drawing empty plots.
+
+Numbers in tables are the DataFrame values written with :func:`reports.markup.format_value`
+(integers exactly, floats to 7 significant digits), so a reader (or a test) can parse a table back
+and compare it to the frame it came from.
 
 Regressions are drawn as ``target = slope * feature + intercept`` (x the feature, y the target, the
 form of seed 001 chapter 4: e.g. Table 8 gives Fy per unit of deflection). The points behind a fit
@@ -17,7 +22,6 @@ seed 001 section 4.3); the stage can pass its own ``points`` function instead.
 
 from __future__ import annotations
 
-import html
 import math
 import re
 from collections.abc import Callable, Mapping, Sequence
@@ -26,11 +30,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from reports import plots
+from reports import overview, plots
 from reports import regressions as fits
+from reports.markup import esc as _esc
+from reports.markup import figure as _figure
+from reports.markup import format_value, frame_to_html
+from reports.markup import note as _note
+from reports.markup import page as _page
+from reports.markup import scroll as _scroll
 
 if TYPE_CHECKING:
-    from reports.inputs import ReportInputs, SignalSource
+    from reports.inputs import ReportInputs, RunOverview, SignalSource
 
 # reports/ reads no files: the logged signals come from a SignalSource the pipeline provides.
 
@@ -102,98 +112,6 @@ UNITS = {
     "pressure_kpa": "kPa",
     "freq_hz": "Hz",
 }
-FEATURE_DIGITS = 7  # significant digits of floats in tables
-
-CSS = """
-body { font-family: -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 1.5em;
-       color: #222; max-width: 1400px; }
-h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 1.6em; border-bottom: 1px solid #ccc; }
-h3 { font-size: 1.0em; margin-top: 1.2em; }
-table { border-collapse: collapse; font-size: 0.78em; margin: 0.4em 0 1em 0; }
-th, td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
-th { background: #f0f0f0; } td.text, th.text { text-align: left; }
-tr:nth-child(even) td { background: #fafafa; }
-.note { color: #555; font-size: 0.85em; } .warn { color: #a33; }
-figure { display: inline-block; margin: 0.3em; vertical-align: top; }
-figcaption { font-size: 0.75em; color: #555; max-width: 460px; }
-img { max-width: 100%; }
-nav a { margin-right: 1em; }
-"""
-
-
-# ---------------------------------------------------------------- formatting
-
-
-def format_value(value: object) -> str:
-    """A table cell: integers exactly, floats to 7 significant digits, NaN as ``NaN``."""
-    if value is None:
-        return ""
-    if isinstance(value, bool | np.bool_):
-        return "True" if value else "False"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        v = float(value)
-        if math.isnan(v):
-            return "NaN"
-        return f"{v:.{FEATURE_DIGITS}g}"
-    if value is pd.NA or value is pd.NaT:
-        return ""
-    return str(value)
-
-
-def _esc(text: object) -> str:
-    return html.escape(str(text), quote=True)
-
-
-def frame_to_html(
-    frame: pd.DataFrame,
-    css_class: str = "",
-    links: Mapping[str, Callable[[object], str | None]] | None = None,
-    attrs: str = "",
-) -> str:
-    """An HTML table of every row and column of ``frame`` (header = column names); a missing
-    value of a text column is an empty cell.
-
-    Args:
-        frame: the table; cells are written with :func:`format_value` and escaped.
-        css_class: class attribute of the ``<table>``.
-        links: ``{column: value -> href or None}``: cells of these columns become links.
-        attrs: further attributes of the ``<table>`` element (already escaped).
-    """
-    links = links or {}
-    numeric = {c for c in frame.columns if pd.api.types.is_numeric_dtype(frame[c].dtype)}
-    head = "".join(f'<th class="{"num" if c in numeric else "text"}">{_esc(c)}</th>' for c in frame.columns)
-    rows = []
-    for values in frame.itertuples(index=False, name=None):
-        cells = []
-        for column, value in zip(frame.columns, values, strict=True):
-            missing_text = column not in numeric and isinstance(value, float) and math.isnan(value)
-            text = "" if missing_text else _esc(format_value(value))
-            href = links[column](value) if column in links else None
-            if href:
-                text = f'<a href="{_esc(href)}">{text}</a>'
-            cells.append(f'<td class="{"num" if column in numeric else "text"}">{text}</td>')
-        rows.append("<tr>" + "".join(cells) + "</tr>")
-    cls = f' class="{_esc(css_class)}"' if css_class else ""
-    extra = f" {attrs}" if attrs else ""
-    return f"<table{cls}{extra}><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
-
-
-def _figure(uri: str, caption: str = "") -> str:
-    cap = f"<figcaption>{_esc(caption)}</figcaption>" if caption else ""
-    return f'<figure><img src="{uri}" alt="{_esc(caption or "plot")}">{cap}</figure>'
-
-
-def _note(text: str, warn: bool = False) -> str:
-    return f'<p class="note{" warn" if warn else ""}">{_esc(text)}</p>'
-
-
-def _page(title: str, body: str) -> str:
-    return (
-        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        f"<title>{_esc(title)}</title><style>{CSS}</style></head>\n<body>\n{body}\n</body></html>\n"
-    )
 
 
 def run_page_name(run: str) -> str:
@@ -205,10 +123,13 @@ def run_page_name(run: str) -> str:
 # ---------------------------------------------------------------- data helpers
 
 
-def report_runs(inputs: ReportInputs) -> list[str]:
-    """Every run of the campaign (each gets a page): the configured ones first, then any others with data."""
+def report_runs(inputs: ReportInputs, summary: pd.DataFrame | None = None) -> list[str]:
+    """Every run of the campaign (each gets a page): the configured ones first, then any others with
+    data (features, or a row of the ingested runs' ``summary``)."""
     order: list[str] = []
-    for frame in (inputs.runs, inputs.revolutions, inputs.quality, inputs.modes):
+    for frame in (inputs.runs, inputs.revolutions, inputs.quality, inputs.modes, summary):
+        if frame is None:
+            continue
         if not frame.empty and "run" in frame:
             order.extend(str(r) for r in frame["run"] if str(r) not in order)
     return list(dict.fromkeys(order))
@@ -432,11 +353,10 @@ def _regression_tables(regressions: pd.DataFrame, run_pages: Sequence[str] | Non
     for analysis in analyses:
         part = regressions if analysis == "" else regressions[regressions["analysis"].astype(str) == analysis]
         parts.append(f"<h3>{_esc(analysis or 'regressions')} ({len(part)} fits)</h3>")
-        parts.append(
-            frame_to_html(
-                part.reset_index(drop=True), "regressions", links, f'data-analysis="{_esc(analysis)}"'
-            )
+        table = frame_to_html(
+            part.reset_index(drop=True), "regressions", links, f'data-analysis="{_esc(analysis)}"'
         )
+        parts.append(_scroll(table))
     return "\n".join(parts)
 
 
@@ -602,13 +522,26 @@ def _cross_run_figures(inputs: ReportInputs) -> str:
     return "\n".join(parts)
 
 
+def _tire_note(inputs: ReportInputs, wheels: Sequence[str]) -> str:
+    """The tire part of the campaign page's first note: instrumented wheels and LTR, or, without
+    tire features, which feature family ran where."""
+    if wheels:
+        wheels_text = ", ".join(wheels)
+        return f"Instrumented wheels {wheels_text}; reference forces: {inputs.reference}. {_ltr_note(wheels)}"
+    families = overview.campaign_families_note(inputs.families)
+    return "No tire features in this campaign. " + (
+        families or "No feature families were recorded (no features stage output)."
+    )
+
+
 def _index_page(
     inputs: ReportInputs,
     regressions: pd.DataFrame,
     points: Callable[[Mapping[str, object]], tuple[np.ndarray, np.ndarray] | None],
     extra_tables: Mapping[str, pd.DataFrame],
+    summary: pd.DataFrame | None,
 ) -> str:
-    runs = report_runs(inputs)
+    runs = report_runs(inputs, summary)
     wheels = _wheels_in(inputs)
     vehicle = getattr(inputs.config, "vehicle", {}) or {}
     title = f"Campaign report: {vehicle.get('name', 'test campaign')}"
@@ -616,27 +549,41 @@ def _index_page(
     body.append(
         "<nav>" + "".join(f'<a href="{_esc(run_page_name(r))}">{_esc(r)}</a>' for r in runs) + "</nav>"
     )
-    body.append(
-        _note(
-            f"{len(runs)} runs; instrumented wheels {', '.join(wheels) or 'none'}; reference forces: "
-            f"{inputs.reference}. {_ltr_note(wheels)}"
-        )
-    )
-    body.append("<h2>Test conditions</h2>")
-    body.append(frame_to_html(_conditions(inputs), "conditions", {"run": run_page_name}))
+    body.append(_note(f"{len(runs)} runs. {_tire_note(inputs, wheels)}"))
+    if summary is not None:
+        body.append("<h2>Runs</h2>")
+        body.append(overview.render_run_summaries(summary, run_page_name))
+    if not inputs.runs.empty:
+        body.append("<h2>Test conditions</h2>")
+        body.append(_scroll(frame_to_html(_conditions(inputs), "conditions", {"run": run_page_name})))
     body.append("<h2>Regressions</h2>")
-    body.append(
-        _note(
-            "Each fit is target = slope × feature + intercept over the valid revolutions; rmse in the "
-            "target's unit; run * = fitted over several runs."
+    if regressions.empty and not wheels:
+        body.append(
+            _note(
+                "No regressions. The regressions, the pressure classifier and the wheel-alignment table "
+                "fit tire features, and no run has any."
+            )
         )
-    )
-    body.append(_regression_tables(regressions, runs, ""))
-    if not regressions.empty and "analysis" in regressions and not (regressions.analysis == "ltr").any():
-        body.append(_note("No ltr rows: " + _ltr_note(wheels)))
+    elif regressions.empty:
+        body.append(_note("No regressions."))
+    else:
+        body.append(
+            _note(
+                "Each fit is target = slope × feature + intercept over the valid revolutions; rmse in the "
+                "target's unit; run * = fitted over several runs."
+            )
+        )
+        body.append(_regression_tables(regressions, runs, ""))
+        if "analysis" in regressions and not (regressions.analysis == "ltr").any():
+            body.append(_note("No ltr rows: " + _ltr_note(wheels)))
     for name, table in extra_tables.items():
+        if table.empty and not wheels:  # said above, once
+            continue
         body.append(f"<h3>{_esc(name)}</h3>")
-        body.append(frame_to_html(table.reset_index() if table.index.name else table, "extra"))
+        if table.empty:
+            body.append(_note("None: no run has the features it needs."))
+        else:
+            body.append(_scroll(frame_to_html(table.reset_index() if table.index.name else table, "extra")))
     run_set = set(runs)
     campaign_wide = (
         regressions[~regressions["run"].astype(str).isin(run_set)] if not regressions.empty else regressions
@@ -644,8 +591,10 @@ def _index_page(
     if not campaign_wide.empty:
         body.append("<h2>Campaign-wide fits</h2>")
         body.append(_regression_figures(campaign_wide, points))
-    body.append("<h2>Cross-run comparisons</h2>")
-    body.append(_cross_run_figures(inputs))
+    cross = _cross_run_figures(inputs)
+    if cross:
+        body.append("<h2>Cross-run comparisons</h2>")
+        body.append(cross)
     return _page(title, "\n".join(body))
 
 
@@ -736,13 +685,19 @@ def _spectra(inputs: ReportInputs, run: str, signals_source: SignalSource | None
         )
     parts.extend(_note(n, warn=True) for n in notes)
     table = modes.drop(columns=["run"]).sort_values(["wheel", "t_start_ns", "mode"]).reset_index(drop=True)
-    parts.append(frame_to_html(table, "modes"))
+    parts.append(_scroll(frame_to_html(table, "modes")))
     return "\n".join(parts)
 
 
 def _quality_section(
-    inputs: ReportInputs, run: str, revs_run: pd.DataFrame, clock_offsets: pd.DataFrame | None
+    inputs: ReportInputs,
+    run: str,
+    revs_run: pd.DataFrame,
+    clock_offsets: pd.DataFrame | None,
+    offsets_shown: bool = False,
 ) -> str:
+    """Quality table, sampling advice, rejections and (unless the overview shows them already,
+    ``offsets_shown``) the clock offsets."""
     parts = ["<h2>Data quality</h2>"]
     quality = inputs.quality[inputs.quality.run == run] if not inputs.quality.empty else inputs.quality
     if quality.empty:
@@ -750,7 +705,7 @@ def _quality_section(
     else:
         columns = [c for c in quality.columns if c not in ("run", "sampling_advice", "time_ns")]
         columns = ["wheel", *[c for c in columns if c != "wheel"]]
-        parts.append(frame_to_html(quality[columns].reset_index(drop=True), "quality"))
+        parts.append(_scroll(frame_to_html(quality[columns].reset_index(drop=True), "quality")))
         if "sampling_advice" in quality:
             parts.append("<h3>Sampling-rate advice</h3><ul>")
             parts.extend(
@@ -766,6 +721,8 @@ def _quality_section(
             counts = rejected.groupby(["wheel", "reject_reason"]).size().rename("revolutions").reset_index()
             parts.append("<h3>Rejected revolutions</h3>")
             parts.append(frame_to_html(counts, "rejected"))
+    if offsets_shown:
+        return "\n".join(parts)
     parts.append("<h3>Clock offsets</h3>")
     if clock_offsets is None:
         parts.append(_note("No clock offsets were given to the report."))
@@ -779,7 +736,7 @@ def _quality_section(
             parts.append(_note("No clock offsets recorded for this run."))
         else:
             offsets = offsets.drop(columns=[c for c in ("run",) if c in offsets]).reset_index(drop=True)
-            parts.append(frame_to_html(offsets, "clock-offsets"))
+            parts.append(_scroll(frame_to_html(offsets, "clock-offsets")))
             parts.append(
                 _note(
                     "offset_ns: the shift applied to the source's times; estimate_ns: the cross-correlation "
@@ -789,6 +746,12 @@ def _quality_section(
     return "\n".join(parts)
 
 
+def _has_tire_features(inputs: ReportInputs, run: str) -> bool:
+    """Whether any feature table (revolutions, quality, modes) has rows of ``run``."""
+    frames = (inputs.revolutions, inputs.quality, inputs.modes)
+    return any(not f.empty and "run" in f and bool((f["run"].astype(str) == run).any()) for f in frames)
+
+
 def _run_page(
     inputs: ReportInputs,
     run: str,
@@ -796,17 +759,23 @@ def _run_page(
     clock_offsets: pd.DataFrame | None,
     signals: SignalSource | None,
     points: Callable[[Mapping[str, object]], tuple[np.ndarray, np.ndarray] | None],
+    run_overview: RunOverview | None = None,
 ) -> str:
     revs = inputs.revolutions
     revs_run = revs[revs.run == run] if not revs.empty else revs
     body = [f'<nav><a href="../index.html">campaign</a></nav><h1>Run {_esc(run)}</h1>']
+    if run_overview is not None:
+        body.append(overview.render_overview(run_overview))
     conditions = _conditions(inputs)
     row = conditions[conditions.run == run]
-    body.append("<h2>Test conditions</h2>")
+    if not row.empty or run_overview is None:
+        body.append("<h2>Test conditions</h2>")
     if not row.empty:
         pairs = pd.DataFrame({"quantity": row.columns, "value": [format_value(v) for v in row.iloc[0]]})
         body.append(frame_to_html(pairs, "conditions"))
-    body.append(_quality_section(inputs, run, revs_run, clock_offsets))
+    if run_overview is not None and not _has_tire_features(inputs, run):
+        return _page(f"Run {run}", "\n".join(body))
+    body.append(_quality_section(inputs, run, revs_run, clock_offsets, run_overview is not None))
     wheels = sorted(revs_run.wheel.unique()) if not revs_run.empty else []
     body.append("<h2>Features over time</h2>")
     if revs_run.empty:
@@ -869,11 +838,14 @@ def render_index(
     regressions: pd.DataFrame | None,
     extra_tables: Mapping[str, pd.DataFrame] | None = None,
     points: Callable[[Mapping[str, object]], tuple[np.ndarray, np.ndarray] | None] | None = None,
+    summary: pd.DataFrame | None = None,
 ) -> str:
-    """The campaign page (``index.html``) of :func:`render_report`."""
+    """The campaign page (``index.html``) of :func:`render_report`; ``summary``: one line per
+    ingested run (``run``, ``streams``, ``source_files``, ``duration_s``, ``families``), listed first
+    and linked (None: no such table)."""
     regressions = regressions if regressions is not None else pd.DataFrame(columns=list(REGRESSION_COLUMNS))
     resolve = points or (lambda row: regression_points(inputs, row))
-    return _index_page(inputs, regressions, resolve, extra_tables or {})
+    return _index_page(inputs, regressions, resolve, extra_tables or {}, summary)
 
 
 def render_run_page(
@@ -883,15 +855,18 @@ def render_run_page(
     clock_offsets: pd.DataFrame | None = None,
     signals: SignalSource | None = None,
     points: Callable[[Mapping[str, object]], tuple[np.ndarray, np.ndarray] | None] | None = None,
+    run_overview: RunOverview | None = None,
 ) -> str:
     """The page of one run (``runs/<run>.html``) of :func:`render_report`.
 
     It reads only ``run``'s rows of ``inputs`` (and the run conditions), so ``inputs`` may hold that
-    run alone.
+    run alone. With ``run_overview`` (:class:`reports.inputs.RunOverview`) the page opens with the
+    run's overview (which then holds the clock offsets), and the tire sections follow only where the
+    run has tire features.
     """
     regressions = regressions if regressions is not None else pd.DataFrame(columns=list(REGRESSION_COLUMNS))
     resolve = points or (lambda row: regression_points(inputs, row))
-    return _run_page(inputs, run, regressions, clock_offsets, signals, resolve)
+    return _run_page(inputs, run, regressions, clock_offsets, signals, resolve, run_overview)
 
 
 def render_report(
@@ -901,6 +876,8 @@ def render_report(
     signals: SignalSource | None = None,
     extra_tables: Mapping[str, pd.DataFrame] | None = None,
     points: Callable[[Mapping[str, object]], tuple[np.ndarray, np.ndarray] | None] | None = None,
+    overviews: Mapping[str, RunOverview] | None = None,
+    summary: pd.DataFrame | None = None,
 ) -> dict[str, str]:
     """The HTML report of a campaign: ``{relative file name: HTML text}``.
 
@@ -919,11 +896,16 @@ def render_report(
             confusion table, the alignment table).
         points: ``row -> (feature, target)`` points of a regression row; default
             :func:`regression_points`.
+        overviews: run -> its :class:`reports.inputs.RunOverview` (the page opens with it).
+        summary: one line per ingested run for the campaign page (see :func:`render_index`).
 
     Returns:
         ``index.html`` and ``runs/<run>.html`` for every run of the campaign (see :func:`run_page_name`).
     """
-    pages = {"index.html": render_index(inputs, regressions, extra_tables, points)}
-    for run in report_runs(inputs):
-        pages[run_page_name(run)] = render_run_page(inputs, run, regressions, clock_offsets, signals, points)
+    overviews = overviews or {}
+    pages = {"index.html": render_index(inputs, regressions, extra_tables, points, summary)}
+    for run in report_runs(inputs, summary):
+        pages[run_page_name(run)] = render_run_page(
+            inputs, run, regressions, clock_offsets, signals, points, overviews.get(run)
+        )
     return pages

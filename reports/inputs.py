@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import numpy as np
 import pandas as pd
 
 
@@ -14,7 +15,10 @@ class ReportInputs:
     """``revolutions``: one row per feature revolution (``run``, ``wheel``, the features, and the
     targets ``fz_n``, ``fx_n``, ``fy_n`` (NaN without reference forces), ``ax_m_s2``, ``ay_m_s2``,
     ``vehicle_speed_m_s``, ``steer_rad``, ``yaw_rate_rad_s``, ``pressure_kpa``, ``maneuver``);
-    ``modes`` and ``quality`` the feature tables with ``run`` / ``wheel``; ``runs`` the conditions."""
+    ``modes`` and ``quality`` the feature tables with ``run`` / ``wheel``; ``runs`` the conditions;
+    ``families`` one row per run, family and wheel: ``run``, ``family``, ``wheel`` ("" for a family
+    of the whole run), ``status`` (``ran`` / ``skipped``), ``reason``, ``tables`` (empty when the
+    features stage wrote no families table)."""
 
     revolutions: pd.DataFrame
     modes: pd.DataFrame
@@ -22,6 +26,7 @@ class ReportInputs:
     runs: pd.DataFrame
     config: Any  # the campaign configuration (runs, wheels, vehicle)
     reference: str  # where fz/fx/fy come from
+    families: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 class SignalSource(Protocol):
@@ -35,3 +40,109 @@ class SignalSource(Protocol):
     def vehicle(self, run: str, roles: Sequence[str]) -> Mapping[str, Any]: ...
 
     def wheel(self, run: str, wheel: str) -> Any: ...
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """A signal decimated for drawing: ``time_ns`` (int64, run clock: bin centres, or the samples
+    themselves when the signal was short enough to keep whole), ``low`` and ``high`` the minimum and
+    maximum of each bin in the signal's unit (equal where the samples are kept whole); ``rows`` the
+    samples it summarises."""
+
+    time_ns: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    rows: int
+
+    @property
+    def whole(self) -> bool:
+        """True when every sample is kept (no bin holds two samples)."""
+        return len(self.time_ns) == self.rows
+
+
+@dataclass(frozen=True)
+class ChannelPlot:
+    """One channel of a stream (or one role) to draw: its name, unit and envelope."""
+
+    name: str
+    unit: str
+    envelope: Envelope
+
+
+@dataclass(frozen=True)
+class StreamPlot:
+    """The channels of one ingested stream file to draw: ``channels`` the plotted numeric channels
+    (all that vary up to the limit, beyond it the most varying), ``not_plotted`` the other varying
+    numeric channels, ``constant`` the numeric channels with one value over the file (name ->
+    (value, unit); listed, a flat line tells nothing), ``listed`` the text, bytes and timestamp
+    columns (never plotted)."""
+
+    stream: str
+    source_file: str
+    channels: list[ChannelPlot]
+    not_plotted: list[str] = field(default_factory=list)
+    listed: list[str] = field(default_factory=list)
+    constant: dict[str, tuple[float, str]] = field(default_factory=dict)
+
+
+@dataclass
+class RunOverview:
+    """What every run's overview shows, from its ingested streams alone.
+
+    ``streams``: one row per ingested stream file: ``stream``, ``source_file``, ``reader``, ``rows``,
+    ``rate_hz``, ``rate_from`` (``median interval`` or ``mean``: CAN messages, irregular streams),
+    ``duration_s``, ``start_s`` (s after the run start), ``channels``, ``time_reference`` (``unix`` /
+    ``relative``), ``start_utc`` (the file's first sample as a UTC date and time, unix clocks only),
+    ``clock_offset_ns`` (the offset ingest applied: device minus reference clock, ns).
+    ``clock_offsets``: the ingest's ``stream=clock_offsets`` rows (``source_file``, ``reference``,
+    ``offset_ns``, ``estimate_ns``, ``correlation``, ``applied``, ``method``).
+    ``roles``: one :class:`ChannelPlot` per role (SI unit). ``plots``: the streams no role comes
+    from (all streams of a run without roles). ``can_decoding``: rows per source file, bus and DBC
+    (``source_file``, ``bus``, ``dbc``, ``frames``, ``frames_decoded``, ``messages``);
+    ``can_unmatched``: rows per source file, bus and arbitration id no DBC decoded
+    (``source_file``, ``bus``, ``arbitration_id``, ``is_extended``, ``frames``); ``families``: the
+    run's feature families (see :class:`ReportInputs`). ``t0_ns``: the run start (ns, run clock);
+    plots count seconds from it. ``notes``: what the reader should know (clocks without relation).
+    Empty frames where the run has none.
+    """
+
+    run: str
+    streams: pd.DataFrame
+    clock_offsets: pd.DataFrame
+    roles: list[ChannelPlot]
+    plots: list[StreamPlot]
+    can_decoding: pd.DataFrame
+    can_unmatched: pd.DataFrame
+    families: pd.DataFrame
+    t0_ns: int
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ChannelSeries:
+    """One numeric channel of an ingested stream for the recording: ``time_ns`` int64 on the run
+    clock (clock offsets applied), ``values`` float64 in ``unit``; ``role_stream`` when roles of the
+    run come from this channel's stream (the recording holds those samples once more, in SI, as
+    roles: the raw DAQ channels in volts)."""
+
+    stream: str
+    channel: str
+    unit: str
+    time_ns: np.ndarray
+    values: np.ndarray
+    role_stream: bool = False
+
+
+class StreamSource(Protocol):
+    """The ingested streams of one run, provided by the pipeline (the reports never read files).
+
+    ``channels`` maps each stream to the numeric channels :meth:`series` yields for it (in that
+    order); ``span_ns`` is the first and last sample time over all of them (run clock) or None;
+    ``series`` yields one :class:`ChannelSeries` at a time, so a long run costs one channel of memory.
+    """
+
+    def channels(self) -> Mapping[str, Sequence[str]]: ...
+
+    def span_ns(self) -> tuple[int, int] | None: ...
+
+    def series(self) -> Iterator[ChannelSeries]: ...

@@ -29,6 +29,17 @@ Entities (application id ``tirepipe``; ``<wheel>`` is FL, FR, RL or RR):
 - ``/vehicle/{speed,ax,ay,steer,yaw_rate}``: vehicle signals (m/s, m/s^2, m/s^2, steering-wheel
   angle in rad, rad/s), as logged inside the full-rate windows, subsampled to
   ``decimate_to_hz / 4`` elsewhere.
+- ``/streams/<stream>/<channel>``: every numeric channel of every ingested stream (``can_raw``,
+  the frames as logged, and timestamp columns left out), in the stream's unit, on the run clock
+  (clock offsets applied; names sanitised by :func:`entity_part`). Up to 1 kHz every sample;
+  faster channels as the raw tire signals (full rate inside the full-rate windows and the
+  stream's own first ``max_full_rate_s``, ``<channel>/minmax`` everywhere); the fast channels of a
+  stream the roles come from (the raw DAQ in volts: its samples are here already as roles, in SI)
+  only as ``<channel>/minmax`` at ``decimate_to_hz / 4``.
+
+The blueprint has a ``tires`` tab (the wheels, as below) and an ``overview`` tab: a time-series
+view per stream (up to ``MAX_STREAM_VIEWS``; the rest are in the viewer's streams tree), so a run
+with no tire wheel (CAN only, ROS only) opens on its signals.
 
 Level of detail: the viewer keeps a recording in RAM, so full-rate raw data is logged only for
 the first ``max_full_rate_s`` seconds of the run plus the ``full_rate_windows_s`` (seconds since
@@ -51,6 +62,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -66,13 +78,17 @@ import rerun as rr
 import rerun.blueprint as rrb
 from scipy import signal as sps
 
+from reports.inputs import ChannelSeries, StreamSource
+
 __all__ = [
     "APPLICATION_ID",
     "FEATURES",
     "TRUTH",
     "VEHICLE_ROLES",
     "RecordingSummary",
+    "StreamSource",
     "WheelData",
+    "entity_part",
     "maneuver_windows",
     "recording_blueprint",
     "recording_options",
@@ -96,6 +112,9 @@ VEHICLE_ROLES = {
     "yaw_rate": "vehicle.yaw_rate",
 }
 SLOW_DIVISOR = 4.0  # omega and the vehicle signals outside the windows: at decimate_to_hz / 4
+FAST_HZ = 1000.0  # stream channels above this rate get the level of detail of the raw tire signals
+MAX_STREAM_VIEWS = 16  # time-series views of the overview tab; further streams are in the streams tree
+_UNSAFE_ENTITY = re.compile(r"[^A-Za-z0-9_.-]")
 SPECTROGRAM_MAX_HZ = 400.0
 SPECTROGRAM_COLUMNS = 1024
 _COLOURS = {"min": (90, 140, 230), "max": (230, 110, 80), "lead": (40, 200, 90), "trail": (200, 60, 200)}
@@ -390,6 +409,31 @@ class _Writer:
         self.scalars(path, self.rel(t_ns[ok][order]), values[ok][order])
 
 
+class _Detail:
+    """The level of detail of one time base: full rate where ``full`` (a clear after each full-rate
+    stretch breaks the line), and a ``/minmax`` envelope (two series per bin of ``1 / decimate_to_hz``)
+    over the whole record."""
+
+    def __init__(self, t_rel_ns: np.ndarray, full: np.ndarray, decimate_to_hz: float, rate_hz: float) -> None:
+        self.t = t_rel_ns
+        self.full = full
+        self.starts, self.centres = _bins(t_rel_ns, 1e9 / decimate_to_hz)
+        step_ns = 1e9 / rate_hz if rate_hz > 0 else 0.0
+        # end of each full-rate stretch (where the next sample is not full rate)
+        ends = np.flatnonzero(full & ~np.concatenate([full[1:], [False]]))
+        self.clear_at = t_rel_ns[ends] + max(1, int(step_ns / 2))
+
+    def write(self, w: _Writer, path: str, x: np.ndarray, envelope_only: bool = False) -> None:
+        """``x`` (one value per time) at ``path`` and its envelope at ``path/minmax``."""
+        if not envelope_only:
+            w.scalars(path, self.t[self.full], x[self.full])
+            w.clears(path, self.clear_at)
+        w.style(
+            f"{path}/minmax", rr.SeriesLines(names=["min", "max"], colors=[_COLOURS["min"], _COLOURS["max"]])
+        )
+        w.scalars(f"{path}/minmax", self.centres, _minmax(x, self.starts))
+
+
 def _write_wheel(
     w: _Writer,
     wheel: str,
@@ -403,20 +447,11 @@ def _write_wheel(
         notes.append(f"{wheel}: no samples")
         return
     full = _in_windows(t_rel, windows_s)
-    starts, centres = _bins(t_rel, 1e9 / decimate_to_hz)
-    step_ns = 1e9 / data.rate_hz if data.rate_hz > 0 else 0.0
-    # end of each full-rate stretch (where the next sample is not full rate): a clear breaks the line
-    stretch_end = np.flatnonzero(full & ~np.concatenate([full[1:], [False]]))
+    lod = _Detail(t_rel, full, decimate_to_hz, data.rate_hz)
     for axis in AXES:
-        x = np.asarray(getattr(data, axis), dtype=np.float64)
         path = f"/{wheel}/raw/{axis}"
         w.style(path, rr.SeriesLines(names=axis))
-        w.scalars(path, t_rel[full], x[full])
-        w.clears(path, t_rel[stretch_end] + max(1, int(step_ns / 2)))
-        w.style(
-            f"{path}/minmax", rr.SeriesLines(names=["min", "max"], colors=[_COLOURS["min"], _COLOURS["max"]])
-        )
-        w.scalars(f"{path}/minmax", centres, _minmax(x, starts))
+        lod.write(w, path, np.asarray(getattr(data, axis), dtype=np.float64))
     if data.angle_rad is not None:  # a sawtooth: only readable at full rate
         w.style(f"/{wheel}/encoder/angle", rr.SeriesLines(names="angle"))
         w.scalars(f"/{wheel}/encoder/angle", t_rel[full], np.asarray(data.angle_rad)[full])
@@ -487,6 +522,84 @@ def _write_modes(w: _Writer, wheel: str, modes: pd.DataFrame) -> None:
     w.finite(f"/{wheel}/modes/first_mode_hz", centre, first.freq_hz.to_numpy(np.float64))
 
 
+def entity_part(name: str) -> str:
+    """A stream or channel name as one entity-path part: characters outside ``A-Za-z0-9_.-`` become
+    ``_`` (``linear_acceleration.x`` stays, ``First  Channel`` becomes ``First__Channel``)."""
+    part = _UNSAFE_ENTITY.sub("_", str(name)).strip(".")
+    return part or "_"
+
+
+def stream_entities(channels: Mapping[str, Sequence[str]]) -> dict[tuple[str, str], str]:
+    """``(stream, channel)`` -> its entity ``/streams/<stream>/<channel>`` (sanitised by
+    :func:`entity_part`; a name that collides after sanitising gets ``_2``, ``_3`` ...)."""
+    out: dict[tuple[str, str], str] = {}
+    streams: set[str] = set()
+    for stream, names in channels.items():
+        base = entity_part(stream)
+        part, k = base, 1
+        while part in streams:
+            k += 1
+            part = f"{base}_{k}"
+        streams.add(part)
+        used: set[str] = set()
+        for name in names:
+            leaf, j = entity_part(name), 1
+            while leaf in used:
+                j += 1
+                leaf = f"{entity_part(name)}_{j}"
+            used.add(leaf)
+            out[(stream, name)] = f"/streams/{part}/{leaf}"
+    return out
+
+
+def _rate_hz(t_ns: np.ndarray) -> float:
+    if len(t_ns) < 2:
+        return 0.0
+    step = float(np.median(np.diff(t_ns)))
+    return 1e9 / step if step > 0 else 0.0
+
+
+def _write_series(
+    w: _Writer,
+    path: str,
+    series: ChannelSeries,
+    windows_s: list[tuple[float, float]],
+    decimate_to_hz: float,
+    max_full_rate_s: float,
+) -> None:
+    """One stream channel: every sample up to ``FAST_HZ``; above it the raw tire signals' level of
+    detail (full rate in the windows and the stream's own first ``max_full_rate_s``, the min/max
+    envelope everywhere). A channel faster than ``decimate_to_hz`` of a stream the roles come from
+    (the raw DAQ in volts, whose samples are in the recording already as roles, in SI) gets the
+    envelope alone, in bins of ``SLOW_DIVISOR / decimate_to_hz``."""
+    t_rel = w.rel(series.time_ns)
+    values = np.asarray(series.values, dtype=np.float64)
+    rate = _rate_hz(t_rel)
+    if series.role_stream and rate > decimate_to_hz:
+        full = np.zeros(len(t_rel), dtype=bool)
+        _Detail(t_rel, full, decimate_to_hz / SLOW_DIVISOR, rate).write(w, path, values, envelope_only=True)
+    elif rate <= FAST_HZ:
+        w.scalars(path, t_rel, values)
+    else:
+        first_s = float(t_rel[0]) / 1e9
+        full = _in_windows(t_rel, _merge([*windows_s, (first_s, first_s + max_full_rate_s)]))
+        _Detail(t_rel, full, decimate_to_hz, rate).write(w, path, values)
+
+
+def _write_streams(
+    w: _Writer,
+    streams: StreamSource,
+    entities: Mapping[tuple[str, str], str],
+    windows_s: list[tuple[float, float]],
+    decimate_to_hz: float,
+    max_full_rate_s: float,
+) -> None:
+    for series in streams.series():
+        path = entities.get((series.stream, series.channel))
+        if path is not None and len(series.time_ns):
+            _write_series(w, path, series, windows_s, decimate_to_hz, max_full_rate_s)
+
+
 def write_recording(
     path: Path,
     run_id: str,
@@ -498,6 +611,7 @@ def write_recording(
     full_rate_windows_s: list[tuple[float, float]] | None = None,
     decimate_to_hz: float = 200.0,
     max_full_rate_s: float = 20.0,
+    streams: StreamSource | None = None,
 ) -> RecordingSummary:
     """Write the Rerun recording of one run to ``path`` (with its blueprint) and summarise it.
 
@@ -513,8 +627,10 @@ def write_recording(
         full_rate_windows_s: extra full-rate windows, s since the run start.
         decimate_to_hz: bin rate of the min/max envelope and of the subsampled series, Hz.
         max_full_rate_s: the first seconds of the run logged at full rate (``inf``: everything).
+        streams: every ingested stream of the run (:class:`reports.inputs.StreamSource`), logged as
+            ``/streams/<stream>/<channel>`` (see :func:`stream_entities`, :func:`_write_series`).
 
-    The run start is the earliest sample of the wheels and the vehicle signals.
+    The run start is the earliest sample of the wheels, the vehicle signals and the streams.
     """
     began = time.perf_counter()
     path = Path(path)
@@ -522,12 +638,19 @@ def write_recording(
     firsts += [int(np.min(t)) for t, _ in vehicle.values() if len(t)]
     lasts = [int(d.time_ns[-1]) for d in wheels.values() if len(d.time_ns)]
     lasts += [int(np.max(t)) for t, _ in vehicle.values() if len(t)]
+    span = streams.span_ns() if streams is not None else None
+    if span is not None:
+        firsts.append(int(span[0]))
+        lasts.append(int(span[1]))
     t0 = min(firsts) if firsts else 0
     duration_s = (max(lasts) - t0) / 1e9 if lasts else 0.0
     windows = _merge([(0.0, float(max_full_rate_s)), *(full_rate_windows_s or [])])
     notes: list[str] = []
 
-    blueprint = recording_blueprint(list(wheels), list(vehicle), truth is not None)
+    channels = dict(streams.channels()) if streams is not None else {}
+    entities = stream_entities(channels)
+    stream_paths = list(dict.fromkeys(path.rsplit("/", 1)[0] for path in entities.values()))
+    blueprint = recording_blueprint(list(wheels), list(vehicle), truth is not None, stream_paths)
     rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
     rec.save(path)
     with rec:
@@ -559,6 +682,8 @@ def write_recording(
             keep = _lod_index(t_rel, _in_windows(t_rel, windows), decimate_to_hz / SLOW_DIVISOR)
             w.style(f"/vehicle/{name}", rr.SeriesLines(names=name))
             w.scalars(f"/vehicle/{name}", t_rel[keep], x[keep])
+        if streams is not None:
+            _write_streams(w, streams, entities, windows, decimate_to_hz, max_full_rate_s)
     size = path.stat().st_size
     return RecordingSummary(
         path, run_id, size, time.perf_counter() - began, t0, duration_s, windows, w.rows, notes
@@ -570,11 +695,17 @@ def write_recording(
 # --------------------------------------------------------------------------------------------
 
 
-def recording_blueprint(wheels: Sequence[str], vehicle: Sequence[str], truth: bool = True) -> rrb.Blueprint:
-    """The default layout: per wheel (a column each) the three axes with their envelope and the edge
-    markers, below them tabs with the features (and truth), the encoder / angular speed, the modes;
-    the vehicle signals in a column on the side. ``recording_blueprint(...).save(APPLICATION_ID,
-    path)`` writes it as an ``.rbl``; :func:`write_recording` sends it inside the recording."""
+def recording_blueprint(
+    wheels: Sequence[str], vehicle: Sequence[str], truth: bool = True, streams: Sequence[str] = ()
+) -> rrb.Blueprint:
+    """The default layout. A ``tires`` tab: per wheel (a column each) the three axes with their
+    envelope and the edge markers, below them tabs with the features (and truth), the encoder /
+    angular speed, the modes; the vehicle signals in a column on the side. An ``overview`` tab
+    (``streams``: the ``/streams/<stream>`` entity paths): one time-series view per stream, up to
+    ``MAX_STREAM_VIEWS`` (the others are in the viewer's streams tree), with the vehicle column when
+    the run has no tire wheel. The ``tires`` tab is open where there is one.
+    ``recording_blueprint(...).save(APPLICATION_ID, path)`` writes it as an ``.rbl``;
+    :func:`write_recording` sends it inside the recording."""
     columns: list[rrb.Container] = []
     for wheel in wheels:
         axes = [
@@ -638,8 +769,25 @@ def recording_blueprint(wheels: Sequence[str], vehicle: Sequence[str], truth: bo
     if side:
         columns.append(rrb.Vertical(*side, name="vehicle"))
     shares = [3.0] * len(wheels) + ([1.5] if side else [])
-    return rrb.Blueprint(
-        rrb.Horizontal(*columns, column_shares=shares), collapse_panels=False, auto_views=False
+    tires = rrb.Horizontal(*columns, column_shares=shares, name="tires")
+    if not streams:
+        return rrb.Blueprint(tires, collapse_panels=False, auto_views=False)
+    tabs = [tires] if wheels else []
+    tabs.append(_overview_tab(streams, [] if wheels else side))
+    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), collapse_panels=False, auto_views=False)
+
+
+def _overview_tab(streams: Sequence[str], side: Sequence[rrb.View]) -> rrb.Container:
+    """A time-series view per stream entity (``/streams/<stream>``, its channels), in a grid; the
+    vehicle views ``side`` in a column beside it."""
+    shown = list(streams)[:MAX_STREAM_VIEWS]
+    views = [rrb.TimeSeriesView(name=path.rsplit("/", 1)[-1], origin=path) for path in shown]
+    columns = min(4, max(1, math.ceil(math.sqrt(len(views)))))
+    if not side:
+        return rrb.Grid(*views, grid_columns=columns, name="overview")
+    grid = rrb.Grid(*views, grid_columns=columns, name="streams")
+    return rrb.Horizontal(
+        grid, rrb.Vertical(*side, name="vehicle"), column_shares=[3.0, 1.0], name="overview"
     )
 
 

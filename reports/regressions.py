@@ -33,6 +33,7 @@ import pandas as pd
 from scipy import stats
 
 from reports.inputs import ReportInputs
+from reports.overview import campaign_families_note
 
 Method = Literal["ols", "theil_sen", "huber"]
 METHODS: tuple[Method, ...] = ("ols", "theil_sen", "huber")
@@ -517,7 +518,8 @@ def pressure_classifier(
                    "centroids_hz": {}, "accuracy": math.nan, "separation": math.nan, "windows": [],
                    "runs": [], "method": method,
                    "note": "no speed has straight runs at two or more pressures"}  # fmt: skip
-        return summary, pd.DataFrame()
+        empty = pd.DataFrame(index=pd.Index([], name="true_kpa"), columns=pd.Index([], name="predicted_kpa"))
+        return summary, empty
     if speed_m_s is None:
         speed = max(groups, key=lambda s: (groups[s]["class_kpa"].nunique(), len(groups[s])))
     else:
@@ -601,8 +603,13 @@ def alignment_table(inputs: ReportInputs) -> pd.DataFrame:
     lateral fit of that wheel over the steering runs; NaN without reference forces) and
     ``fy_mean_n`` (the mean reference lateral force, N). A toe or camber error shows as a lateral
     force that differs between wheels while the vehicle runs straight."""
+    columns = ["run", "wheel", "axle", "n"]
+    columns += [f"{f}_{s}" for f in ALIGNMENT_FEATURES for s in ("mean", "median", "std")]
+    columns += ["fy_est_n", "fy_mean_n"]
     revs = _valid(inputs)
     straight = _straight(revs)
+    if straight.empty:
+        return pd.DataFrame(columns=columns)
     lateral = {}
     if not revs.empty and _has(revs, "fy_n", "defl_a2"):
         for wheel, group in revs.groupby("wheel"):
@@ -625,9 +632,7 @@ def alignment_table(inputs: ReportInputs) -> pd.DataFrame:
         fy = group["fy_n"] if "fy_n" in group else pd.Series([], dtype=float)
         row["fy_mean_n"] = float(fy.mean()) if fy.notna().any() else math.nan
         out.append(row)
-    columns = ["run", "wheel", "axle", "n"]
-    columns += [f"{f}_{s}" for f in ALIGNMENT_FEATURES for s in ("mean", "median", "std")]
-    return pd.DataFrame(out, columns=[*columns, "fy_est_n", "fy_mean_n"])
+    return pd.DataFrame(out, columns=columns)
 
 
 # ------------------------------------------------------------------------------------ LTR
@@ -651,6 +656,9 @@ def ltr_note(inputs: ReportInputs) -> str:
     revs = inputs.revolutions
     wheels = sorted(revs["wheel"].unique()) if not revs.empty else []
     pairs = _pairs(revs)
+    if not wheels:
+        families = campaign_families_note(inputs.families)
+        return "LTR not computed: no run has tire features" + (f". {families}" if families else "")
     if pairs:
         return (
             f"LTR = (Fz_R - Fz_L) / (Fz_R + Fz_L) from contact lengths for {', '.join(pairs)} "
@@ -659,7 +667,7 @@ def ltr_note(inputs: ReportInputs) -> str:
         )
     return (
         "LTR not computed: it needs both wheels of an axle (FL+FR or RL+RR) or of a side (FL+RL or "
-        f"FR+RR) instrumented, and this campaign has {', '.join(wheels) or 'no wheel'} "
+        f"FR+RR) instrumented, and this campaign has tire features of {', '.join(wheels)} only "
         "(as seed 001 §3.4.4: one sensor per axle, front right and rear left)"
     )
 
