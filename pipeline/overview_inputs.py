@@ -25,15 +25,12 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ingest.calibration import CLOCK_STREAM, ROLES_PREFIX
-from ingest.model import CAN_RAW_STREAM, TIME_COLUMN
+from ingest.calibration import CLOCK_STREAM, DERIVED_PREFIXES, ROLES_PREFIX
+from ingest.model import CAN_DECODING_DBC_STREAM, CAN_DECODING_UNMATCHED_STREAM, CAN_RAW_STREAM, TIME_COLUMN
+from pipeline.features_stage import FAMILIES_TABLE
 from reports.inputs import ChannelPlot, ChannelSeries, Envelope, RunOverview, StreamPlot
 from reports.overview import families_text
 
-CAN_DBC_STREAM = "can_decoding.dbc"
-CAN_UNMATCHED_STREAM = "can_decoding.unmatched"
-DERIVED_PREFIXES = (ROLES_PREFIX, CLOCK_STREAM, "can_decoding.")
-FAMILIES_TABLE = "families"
 MAX_PLOTTED_CHANNELS = 12  # per stream; beyond it the most varying ones
 PLOT_BINS = 600  # min/max bins per drawn channel: about one per pixel of a panel
 HEAD_ROWS = 65_536  # times read per file for the median sample interval
@@ -458,8 +455,8 @@ def run_overview(out: Path, run: str, limit: int = MAX_PLOTTED_CHANNELS) -> RunO
         clock_offsets=offsets.drop(columns=[TIME_COLUMN], errors="ignore"),
         roles=role_plots(roles),
         plots=plots,
-        can_decoding=_can_table(folder, CAN_DBC_STREAM, CAN_DBC_COLUMNS),
-        can_unmatched=_can_table(folder, CAN_UNMATCHED_STREAM, CAN_UNMATCHED_COLUMNS),
+        can_decoding=_can_table(folder, CAN_DECODING_DBC_STREAM, CAN_DBC_COLUMNS),
+        can_unmatched=_can_table(folder, CAN_DECODING_UNMATCHED_STREAM, CAN_UNMATCHED_COLUMNS),
         families=read_families(out, run),
         t0_ns=clock.t0_ns,
         notes=list(clock.notes),

@@ -4,7 +4,7 @@ Rendered from a :class:`reports.inputs.RunOverview` (the pipeline gathers it fro
 streams alone, so a run without roles or features has one too): the stream inventory, the clock
 offsets, the feature families, the CAN decoding per bus and DBC, the role signals and the channels
 of the streams no role comes from. Tables are the frames' values (:func:`reports.markup.frame_to_html`);
-plots are min/max envelopes (:func:`reports.plots.envelope_grid_plot`).
+plots are SVG strip charts of min/max envelopes (:func:`reports.strip_chart.strip_chart`).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import pandas as pd
 from reports import plots
 from reports.inputs import ChannelPlot, RunOverview, StreamPlot
 from reports.markup import esc, figure, format_value, frame_to_html, note, scroll
+from reports.strip_chart import strip_chart
 
 __all__ = [
     "campaign_families_note",
@@ -225,7 +226,7 @@ def _roles_section(ov: RunOverview) -> str:
         how = " (min and max per pixel column where a role has more samples than the plot has pixels)"
         parts.append(
             figure(
-                plots.strip_chart([("", bands)], xlabel="time from the run start, s"),
+                strip_chart([("", bands)], xlabel="time from the run start, s"),
                 "Every role of the run in SI units, one band each, scaled to its range (right)"
                 + (how if decimated else "")
                 + ".",
@@ -283,7 +284,7 @@ def _pack_figure(group: Sequence[tuple[str, StreamPlot, list[plots.Band]]], xlab
         )
         + "."
     )
-    return figure(plots.strip_chart([(name, b) for name, _, b in group], xlabel=xlabel), caption, "wide")
+    return figure(strip_chart([(name, b) for name, _, b in group], xlabel=xlabel), caption, "wide")
 
 
 def _channels_section(ov: RunOverview) -> str:

@@ -30,7 +30,6 @@ __all__ = [
     "shorten",
     "spectra_plot",
     "stacked_time_plot",
-    "strip_chart",
 ]
 
 DPI = 80  # small and fast: a report page holds a dozen plots
@@ -344,84 +343,3 @@ def shorten(text: str, max_chars: int) -> str:
         return text
     head = (max_chars - 1) // 2
     return text[:head] + "…" + text[len(text) - (max_chars - 1 - head) :]
-
-
-def _range_text(low: np.ndarray, high: np.ndarray, unit: str) -> str:
-    """``lo … hi unit`` of a band (``= v unit`` for a constant), 4 significant digits."""
-    lo, hi = float(np.nanmin(low)), float(np.nanmax(high))
-    text = f"= {lo:.4g}" if lo == hi else f"{lo:.4g} … {hi:.4g}"
-    return f"{text} {unit}".rstrip()
-
-
-HEADER_BANDS = 0.7  # height of a group's title row, in bands
-TALL_BANDS = 14  # a strip chart taller than this has its time axis labelled on top as well
-
-
-def _draw_band(ax, base: float, band: Band, labels) -> None:
-    """One channel in the band from ``base`` to ``base + 1`` (data units), with its name and range."""
-    name, unit, t_s, low, high = band
-    t_s, low, high = (np.asarray(a, dtype=np.float64) for a in (t_s, low, high))
-    lo, hi = float(np.nanmin(low)), float(np.nanmax(high))
-    scale = 0.8 / (hi - lo) if hi > lo else 0.0
-    offset = base + (0.1 if hi > lo else 0.5)
-    if np.array_equal(low, high, equal_nan=True):  # the samples: join the finite ones across gaps
-        ok = np.isfinite(low)
-        dots = "." if ok.sum() <= 60 else None
-        ax.plot(t_s[ok], offset + (low[ok] - lo) * scale, lw=0.8, marker=dots, ms=2.5)
-    else:
-        y = offset + (np.column_stack([low, high]).ravel() - lo) * scale
-        ax.plot(np.repeat(t_s, 2), y, lw=0.6)
-    ax.text(-0.008, base + 0.5, shorten(name, 34), transform=labels, ha="right", va="center", fontsize=7)
-    ax.text(1.008, base + 0.5, _range_text(low, high, unit), transform=labels, fontsize=6.5, va="center")
-
-
-def strip_chart(
-    groups: Sequence[tuple[str, Sequence[Band]]],
-    title: str = "",
-    xlabel: str = "time, s",
-    width_in: float = 12.0,
-    band_height_in: float = 0.36,
-) -> str:
-    """Many channels over one time axis, each in its own horizontal band scaled to its range.
-
-    One axes for all channels (a panel per channel would cost ten times the drawing time): the
-    channel name is on the left of its band, its range (``min … max unit``) on the right; a group
-    with a title (a stream) starts with a title row. Where a band's ``low`` and ``high`` differ
-    (several samples per bin) a line zigzags between each bin's min and max, which at one bin per
-    pixel fills the envelope; otherwise the samples are joined (with dots where there are few).
-
-    Args:
-        groups: ``(group title or "", bands)`` top to bottom; a band is ``(name, unit, time_s, low,
-            high)``, ``low`` and ``high`` the min and max of each time bin in ``unit`` (equal
-            arrays: the samples themselves).
-        title: figure title.
-        xlabel: label of the time axis (seconds unless told).
-        width_in, band_height_in: figure width and the height of one band, inches.
-    """
-    rows = sum(len(b) + (HEADER_BANDS if name else 0.0) for name, b in groups) or 1.0
-    top_in = (0.35 if title else 0.12) + (0.2 if rows > TALL_BANDS else 0.0)
-    bottom_in = 0.42
-    fig, ax = plt.subplots(figsize=(width_in, rows * band_height_in + top_in + bottom_in))
-    labels = ax.get_yaxis_transform()
-    top, borders, heads = rows, [], []
-    for name, bands in groups:
-        if name:
-            top -= HEADER_BANDS
-            ax.text(-0.008, top + 0.3, shorten(name, 30), transform=labels, ha="right", fontsize=7.5,
-                    fontweight="bold")  # fmt: skip
-            heads.append(top + HEADER_BANDS)
-        for band in bands:
-            top -= 1
-            _draw_band(ax, top, band, labels)
-            borders.append(top)
-    ax.set_ylim(0, rows)
-    ax.set_yticks([])  # band borders as line collections: ticks cost several artists each
-    ax.hlines([b for b in borders if 0 < b], 0, 1, transform=labels, colors="0.85", lw=0.6)
-    ax.hlines([h for h in heads if h < rows], -0.3, 1, transform=labels, colors="0.4", lw=0.8, clip_on=False)
-    ax.tick_params(axis="x", labelsize=6.5, labeltop=rows > TALL_BANDS, top=rows > TALL_BANDS)
-    ax.grid(alpha=0.3, axis="x")
-    ax.set_xlabel(xlabel, fontsize=7)
-    if title:
-        ax.set_title(title, fontsize=8, pad=14 if rows > TALL_BANDS else 4)
-    _margins(fig, left_in=2.1, right_in=1.5, top_in=top_in, bottom_in=bottom_in)
-    return figure_to_data_uri(fig)

@@ -8,6 +8,7 @@ import re
 import time
 from html.parser import HTMLParser
 from io import StringIO
+from xml.etree import ElementTree
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -98,7 +99,7 @@ def test_every_run_has_a_page_linked_from_the_index(report):
     assert seconds < 30, f"rendering took {seconds:.1f} s"
 
 
-def test_pages_are_self_contained_and_images_are_png_data_uris(report):
+def test_pages_are_self_contained_and_images_are_png_or_svg_data_uris(report):
     *_, pages, _ = report
     for name, page in pages.items():
         lowered = page.lower()
@@ -106,8 +107,12 @@ def test_pages_are_self_contained_and_images_are_png_data_uris(report):
         assert "<script" not in lowered, name
         assert "<link" not in lowered, name  # no external style sheet
         for src in _collect(page).images:
-            assert src.startswith("data:image/png;base64,"), (name, src[:40])
-            assert base64.b64decode(src.split(",", 1)[1], validate=True).startswith(PNG_MAGIC)
+            data = base64.b64decode(src.split(",", 1)[1], validate=True)
+            if src.startswith("data:image/svg+xml;base64,"):  # the overview's strip charts
+                assert ElementTree.fromstring(data).tag == "{http://www.w3.org/2000/svg}svg", name
+            else:
+                assert src.startswith("data:image/png;base64,"), (name, src[:40])
+                assert data.startswith(PNG_MAGIC)
     images = {name: len(_collect(page).images) for name, page in pages.items()}
     assert images["index.html"] >= 5  # cross-run comparisons + campaign-wide fit
     # time plot, tire state, spectra, one scatter per (analysis, wheel, feature, target): 3 x 2

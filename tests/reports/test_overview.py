@@ -7,11 +7,13 @@ from the ingested Parquet files themselves; recordings are read back with rerun'
 
 from __future__ import annotations
 
+import base64
 import re
 import shutil
 from collections import defaultdict
 from io import StringIO
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import pandas as pd
@@ -122,7 +124,13 @@ def test_pages_plot_the_channels_and_list_the_rest(real_out):
     varying = [c for c in wheel_speeds.columns[1:] if c != "bus" and wheel_speeds[c].nunique() > 1]
     assert len(varying) <= 12
     assert f"<li><b>WHL_SPD11</b>: {len(varying)} channels plotted" in kona
-    assert "data:image/png;base64," in kona
+    charts = re.findall(r'src="data:image/svg\+xml;base64,([A-Za-z0-9+/=]+)"', kona)
+    assert charts
+    svg = ElementTree.fromstring(base64.b64decode(charts[-1]))
+    names = [t.text for t in svg.iter("{http://www.w3.org/2000/svg}text")]
+    lines = list(svg.iter("{http://www.w3.org/2000/svg}polyline"))
+    assert "WHL_SPD11" in " ".join(base64.b64decode(c).decode() for c in charts)
+    assert len(lines) >= 1 and len(names) > len(lines)  # a name and a range beside each line
     assert "constant over the file" in kona  # a 9 s engine start: many signals never change
     ros2 = (real_out / "reports" / "runs" / "ros2.html").read_text()
     assert "listed, not plotted (text, bytes, timestamps, keys): data" in ros2  # std_msgs/String
