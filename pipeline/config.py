@@ -20,6 +20,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from datasets.maneuvers import MANEUVERS as GENERATED_MANEUVERS
 from features.tables import FeatureParams
 from ingest import roles, units
 from ingest.calibration import RoleSpec
@@ -52,16 +53,7 @@ RUN_KEYS = ("id", "maneuver", "speed_m_s", "pressure_kpa")
 RUN_NUMBER_KEYS = ("daq_rate_hz", "duration_s", "steer_freq_hz", "lateral_g")
 RUN_TEXT_KEYS = ("road_class", "description")
 RUN_LIST_KEYS = ("formats",)
-MANEUVERS = (
-    "standstill",
-    "straight",
-    "steady_state",
-    "sine_steer",
-    "lane_change",
-    "braking",
-    "acceleration",
-    "road",  # driving without a scripted maneuver
-)
+MANEUVERS = (*GENERATED_MANEUVERS, "road")  # road: driving without a scripted maneuver
 
 
 class ConfigError(UsageError):

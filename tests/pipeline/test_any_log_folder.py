@@ -13,10 +13,10 @@ from pathlib import Path
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 import pytest
+from real_files import REAL, copy_real_files
 
 from pipeline.cli import _build_parser, main
 
-REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
 pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"real sample files not found at {REAL}")
 
 RUNS = {
@@ -33,17 +33,7 @@ RUNS = {
 
 def real_log_folder(root: Path) -> Path:
     """A log folder of real files only, one run per kind of log."""
-    logdir = root / "logs"
-    for run, files in RUNS.items():
-        folder = logdir / run
-        folder.mkdir(parents=True)
-        for name in files:
-            source = REAL / name
-            if source.is_dir():
-                shutil.copytree(source, folder / source.name)
-            else:
-                shutil.copy2(source, folder / source.name)
-    return logdir
+    return copy_real_files(root / "logs", RUNS)
 
 
 def _families(out: Path) -> list[dict]:

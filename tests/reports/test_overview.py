@@ -20,6 +20,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from real_files import REAL, copy_real_files
 
 from pipeline.ingest_stage import ingest_campaign
 from pipeline.overview_inputs import overview_summary, run_overview
@@ -27,7 +28,6 @@ from pipeline.report_stage import build_all
 from reports import recording as rec  # sets the telemetry switches before rerun is imported
 from reports.overview import render_overview, unmatched_table
 
-REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
 pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"real sample files not found at {REAL}")
 
 FILES = {
@@ -47,14 +47,7 @@ def real_out(tmp_path_factory) -> Path:
     """The real-file log folder ingested, then ``build_all`` on an OUT without ``features/``."""
     root = tmp_path_factory.mktemp("real_logs")
     logdir, out = root / "logs", root / "out"
-    for run, files in FILES.items():
-        (logdir / run).mkdir(parents=True)
-        for name in files:
-            source = REAL / name
-            if source.is_dir():
-                shutil.copytree(source, logdir / run / source.name)
-            else:
-                shutil.copy(source, logdir / run / source.name)
+    copy_real_files(logdir, FILES)
     ingest_campaign(logdir, out)
     assert not (out / "features").exists()
     build_all(out)
