@@ -22,6 +22,8 @@ from ingest.model import (
 from ingest.registry import SIDE_FILE_SUFFIXES, reader_for, run_entries
 from ingest.writer import SourceInfo, SourceWriter, file_sha256, stamp_schema, stream_name, write_table
 
+NO_LOG_FILES = "no log files in the run folder (nothing to ingest)"
+
 #: ``progress(file name relative to the run folder, fraction 0..1 of that file read)``
 FileProgress = Callable[[str, float], None]
 
@@ -75,11 +77,14 @@ def ingest_run_files(
     the run folder, then ``extra_dbc`` (LOGDIR's, the config's), decode every CAN log of the run; a
     message id the run's own DBC defines is decoded with it. ``progress`` is called with the relative
     name of the file being read and the fraction read, increasing, 1.0 when the file is done.
+    A run folder with no input but DBC files gets the notice :data:`NO_LOG_FILES`.
     """
     entries = run_entries(run_dir)
     dbcs = _unique(tuple(p for p in entries if p.suffix.lower() in SIDE_FILE_SUFFIXES) + tuple(extra_dbc))
     ctx = ReadContext(dbc_paths=dbcs, options=dict(options or {}))
     result = RunIngest(run_id, dbc_files=dbcs)
+    if not any(p.suffix.lower() not in SIDE_FILE_SUFFIXES for p in entries):
+        result.notices.append(Notice(run_dir, "ingest", NO_LOG_FILES))
     for path in entries:
         relative = path.name if path == run_dir else str(path.relative_to(run_dir))
         if path.suffix.lower() in SIDE_FILE_SUFFIXES:

@@ -14,7 +14,7 @@ from pathlib import Path
 from datasets.campaigns import CAMPAIGNS
 from datasets.errors import DatasetError
 from pipeline import __version__
-from pipeline.errors import PipelineError, UsageError
+from pipeline.errors import OutFolderError, PipelineError, UsageError
 from pipeline.lock import out_lock
 from pipeline.manifest import STAGES
 
@@ -347,6 +347,8 @@ def _reprocess(args: argparse.Namespace) -> int:
     from pipeline.reprocess import reprocess_plan
     from pipeline.run_stage import run_campaign
 
+    if args.out.exists() and not args.out.is_dir():
+        raise OutFolderError(f"OUT {args.out} is a file, not a folder: give the folder of an earlier run")
     logdir, config, selection = reprocess_plan(args.out, args.since, args.stage, args.all)
     _check_configuration(logdir, config)
     if selection.runs is not None:
@@ -361,6 +363,8 @@ def _reprocess(args: argparse.Namespace) -> int:
 def _status(args: argparse.Namespace) -> int:
     from pipeline.status import status
 
+    if args.out.exists() and not args.out.is_dir():
+        raise OutFolderError(f"OUT {args.out} is a file, not a folder: give the folder of an earlier run")
     if not args.out.is_dir():
         raise UsageError(f"{args.out} does not exist")
     rows = status(args.out)

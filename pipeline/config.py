@@ -14,7 +14,7 @@ import difflib
 import math
 import re
 import tomllib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -217,10 +217,71 @@ def _number(p: Problems, table: dict[str, Any], parts: Sequence[Part], name: str
     return float(value)
 
 
-def _positive(p: Problems, table: dict[str, Any], parts: Sequence[Part], name: str) -> float | None:
+@dataclass(frozen=True)
+class Rule:
+    """The range a numeric setting must be in: ``accepts(value)``, described as ``what``."""
+
+    what: str
+    accepts: Callable[[float], bool]
+
+
+POSITIVE = Rule("a positive number", lambda v: v > 0)
+NON_NEGATIVE = Rule("a number >= 0", lambda v: v >= 0)
+NON_ZERO = Rule("a non-zero number", lambda v: v != 0)
+FRACTION = Rule("a number between 0 and 1 (both excluded)", lambda v: 0 < v < 1)
+SHARE = Rule("a number above 0 and at most 1", lambda v: 0 < v <= 1)
+ANGLE_DEG = Rule("an angle between 0 and 180 degrees (both excluded)", lambda v: 0 < v < 180)
+# [features]: every field of FeatureParams (thresholds, durations, rates: none may be 0 or negative
+# except the minimum speeds, where 0 means "no minimum")
+FEATURE_RULES = MappingProxyType(
+    {
+        "min_speed_m_s": NON_NEGATIVE,
+        "min_contact_angle_deg": ANGLE_DEG,
+        "max_contact_angle_deg": ANGLE_DEG,
+        "clip_fraction": SHARE,
+        "sawtooth_hysteresis": FRACTION,
+        "lateral_cutoff_hz": POSITIVE,
+        "steady_window_s": POSITIVE,
+        "steady_max_speed_change_m_s": POSITIVE,
+        "steady_max_steer_rad": POSITIVE,
+        "steady_min_speed_m_s": NON_NEGATIVE,
+    }
+)
+# [[runs]]: the numeric keys of a run
+RUN_RULES = MappingProxyType(
+    {
+        "speed_m_s": NON_NEGATIVE,
+        "pressure_kpa": POSITIVE,
+        "daq_rate_hz": POSITIVE,
+        "duration_s": POSITIVE,
+        "steer_freq_hz": POSITIVE,
+        "lateral_g": NON_NEGATIVE,
+    }
+)
+
+
+def _ruled(p: Problems, table: dict[str, Any], parts: Sequence[Part], name: str, rule: Rule) -> float | None:
+    """``table[name]`` as a finite float within ``rule`` (None when absent or a mistake)."""
     value = _number(p, table, parts, name)
-    if value is not None and value <= 0:
-        p.add((*parts, name), f"expected a positive number, got {value!r}")
+    if value is not None and not rule.accepts(value):
+        p.add((*parts, name), f"expected {rule.what}, got {value!r}")
+        return None
+    return value
+
+
+def _positive(p: Problems, table: dict[str, Any], parts: Sequence[Part], name: str) -> float | None:
+    return _ruled(p, table, parts, name, POSITIVE)
+
+
+def _integer(
+    p: Problems, table: dict[str, Any], parts: Sequence[Part], name: str, low: int, high: int
+) -> int | None:
+    """``table[name]`` as an integer from ``low`` to ``high`` (None when absent or a mistake)."""
+    if name not in table:
+        return None
+    value = table[name]
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        p.add((*parts, name), f"expected an integer from {low} to {high}, got {value!r}")
         return None
     return value
 
@@ -336,7 +397,8 @@ def _role(p: Problems, role: str, spec: Any, wheels: dict[str, WheelConfig]) -> 
     if not isinstance(channel, str) or not channel:
         p.add((*parts, "channel"), "expected the channel name as a string", parts)
         return None
-    scale = _number(p, spec, parts, "scale", 1.0)
+    scale = _ruled(p, spec, parts, "scale", NON_ZERO)
+    scale = 1.0 if scale is None else scale  # absent (or a mistake, reported)
     offset = _number(p, spec, parts, "offset", 0.0)
     unit = _text(p, spec, parts, "unit")
     options = _encoder_options(p, spec, parts, kind)
@@ -379,14 +441,14 @@ def _channels(p: Problems, document: dict[str, Any], wheels: dict[str, WheelConf
 
 def _pressures(p: Problems, value: Any, parts: Sequence[Part]) -> dict[str, float]:
     if not isinstance(value, dict):
-        number = _number(p, {"pressure_kpa": value}, parts, "pressure_kpa")
+        number = _ruled(p, {"pressure_kpa": value}, parts, "pressure_kpa", RUN_RULES["pressure_kpa"])
         return dict.fromkeys(WHEELS, number) if number is not None else {}
     pressures = {}
     for wheel in value:
         if wheel not in WHEELS:
             p.unknown((*parts, "pressure_kpa", wheel), "wheel", WHEELS)
             continue
-        number = _number(p, value, (*parts, "pressure_kpa"), wheel)
+        number = _ruled(p, value, (*parts, "pressure_kpa"), wheel, RUN_RULES["pressure_kpa"])
         if number is not None:
             pressures[wheel] = number
     return pressures
@@ -394,7 +456,7 @@ def _pressures(p: Problems, value: Any, parts: Sequence[Part]) -> dict[str, floa
 
 def _descriptive(p: Problems, entry: dict[str, Any], parts: Sequence[Part]) -> dict[str, Any]:
     for key in RUN_NUMBER_KEYS:
-        _number(p, entry, parts, key)
+        _ruled(p, entry, parts, key, RUN_RULES[key])
     for key in RUN_TEXT_KEYS:
         _text(p, entry, parts, key)
     for key in RUN_LIST_KEYS:
@@ -414,7 +476,7 @@ def _run(p: Problems, entry: Any, index: int) -> RunConfig | None:
     maneuver = _text(p, entry, parts, "maneuver")
     if maneuver and maneuver not in MANEUVERS:
         p.unknown((*parts, "maneuver"), "maneuver", MANEUVERS, name=maneuver)
-    speed = _number(p, entry, parts, "speed_m_s")
+    speed = _ruled(p, entry, parts, "speed_m_s", RUN_RULES["speed_m_s"])
     pressures = _pressures(p, entry["pressure_kpa"], parts) if "pressure_kpa" in entry else {}
     extra = _descriptive(p, entry, parts)
     run_id = entry.get("id")
@@ -468,21 +530,63 @@ def _ingest_options(p: Problems, document: dict[str, Any]) -> dict[str, dict[str
 
 
 def _features(p: Problems, document: dict[str, Any]) -> dict[str, float]:
-    table = _plain_section(p, document, "features", FEATURE_KEYS, FEATURE_KEYS)
-    return {k: float(v) for k, v in table.items() if k in FEATURE_KEYS and _is_number(v)}
+    """``[features]``: each FeatureParams field within its rule (FEATURE_RULES), and min < max."""
+    table = _plain_section(p, document, "features", FEATURE_KEYS)
+    values = {}
+    for key in FEATURE_KEYS:
+        value = _ruled(p, table, ("features",), key, FEATURE_RULES[key])
+        if value is not None:
+            values[key] = value
+    low, high = "min_contact_angle_deg", "max_contact_angle_deg"
+    defaults = FeatureParams()
+    given = [k for k in (low, high) if k in values]
+    if given and values.get(low, defaults.min_contact_angle_deg) >= values.get(
+        high, defaults.max_contact_angle_deg
+    ):
+        p.add(("features", given[-1]), f"{low} must be below {high}")
+    return values
+
+
+def _windows(p: Problems, table: dict[str, Any], parts: Sequence[Part]) -> bool:
+    """``full_rate_windows_s``: a list of ``[start_s, end_s]``, finite, 0 <= start <= end."""
+    windows = table["full_rate_windows_s"]
+    ok = isinstance(windows, list) and all(
+        isinstance(w, list) and len(w) == 2 and all(_is_number(v) for v in w) and 0 <= w[0] <= w[1]
+        for w in windows
+    )
+    if not ok:
+        p.add(
+            (*parts, "full_rate_windows_s"),
+            f"expected a list of [start_s, end_s] with 0 <= start_s <= end_s, got {windows!r}",
+        )
+    return ok
 
 
 def _recordings(p: Problems, document: dict[str, Any]) -> dict[str, Any]:
-    """``[recordings]``, its values checked by the function that reads them (``recording_options``)."""
+    """``[recordings]``: ``max_full_rate_s`` > 0 (s; ``inf``: full rate everywhere), ``decimate_to_hz``
+    > 0 (Hz), ``full_rate_windows_s`` (s), ``events`` true or false; then read by the function that
+    uses them (``recording_options``)."""
+    parts = ("recordings",)
     table = _plain_section(p, document, "recordings", RECORDING_KEYS)
+    valid = len(p.lines)
+    longest = table.get("max_full_rate_s")
+    if "max_full_rate_s" in table and not (
+        not isinstance(longest, bool) and isinstance(longest, int | float) and longest > 0
+    ):
+        p.add((*parts, "max_full_rate_s"), f"expected a positive number of seconds or inf, got {longest!r}")
+    _positive(p, table, parts, "decimate_to_hz")
+    if "full_rate_windows_s" in table:
+        _windows(p, table, parts)
+    if not isinstance(table.get("events", True), bool):
+        p.add((*parts, "events"), f"expected true or false, got {table['events']!r}")
     known = {k: v for k, v in table.items() if k in RECORDING_KEYS}
-    if known:
+    if known and len(p.lines) == valid:
         from reports.recording import recording_options  # rerun is imported only when needed
 
         try:
             recording_options(known)
         except (TypeError, ValueError) as exc:
-            p.add(("recordings",), str(exc))
+            p.add(parts, str(exc))
     return table
 
 
@@ -493,9 +597,14 @@ def parse_config(document: dict[str, Any], source: Path | None = None, text: str
     for name in document:
         if name not in SECTIONS:
             p.unknown((name,), "section", SECTIONS)
-    _plain_section(p, document, "campaign", CAMPAIGN_KEYS)
-    vehicle = _plain_section(p, document, "vehicle", VEHICLE_KEYS, VEHICLE_KEYS[1:])
+    campaign = _plain_section(p, document, "campaign", CAMPAIGN_KEYS)
+    for key in ("name", "source", "description"):
+        _text(p, campaign, ("campaign",), key)
+    _integer(p, campaign, ("campaign",), "seed", 0, 2**63 - 1)
+    vehicle = _plain_section(p, document, "vehicle", VEHICLE_KEYS)
     _text(p, vehicle, ("vehicle",), "name")
+    for key in VEHICLE_KEYS[1:]:  # lengths (m), mass (kg), steering ratio: all positive
+        _positive(p, vehicle, ("vehicle",), key)
     wheels = _wheels(p, document)
     channels = _channels(p, document, wheels)
     runs = _runs(p, document)
@@ -504,7 +613,7 @@ def parse_config(document: dict[str, Any], source: Path | None = None, text: str
     daq = _plain_section(p, document, "daq", DAQ_KEYS)
     full_scale = _positive(p, daq, ("daq",), "full_scale_v")
     mains = _positive(p, daq, ("daq",), "mains_hz")
-    _positive(p, daq, ("daq",), "bits")
+    _integer(p, daq, ("daq",), "bits", 1, 64)
     features = _features(p, document)
     recordings = _recordings(p, document)
     p.raise_if_any()

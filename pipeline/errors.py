@@ -13,3 +13,7 @@ class UsageError(PipelineError):
     """Bad command-line usage or bad configuration (exit code 2)."""
 
     exit_code = 2
+
+
+class OutFolderError(UsageError):
+    """The OUT folder cannot be used: it is a file, read-only or not accessible (exit code 2)."""

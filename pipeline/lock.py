@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from pipeline.errors import PipelineError
+from pipeline.errors import OutFolderError, PipelineError
 
 LOCK_FILE = ".tirepipe.lock"
 
@@ -35,12 +35,33 @@ def _holder(path: Path) -> str:
     return f"pid {info.get('pid')} on {info.get('host')} ('{info.get('command', '')}', started {started})"
 
 
+def out_problem(out: Path, exc: OSError) -> OutFolderError:
+    """The one-line error of an OUT folder that the OS refused: what ``out`` is and what is wrong."""
+    if out.exists() and not out.is_dir():
+        return OutFolderError(f"OUT {out} is a file, not a folder: give a folder (new or earlier OUT)")
+    blocker = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if blocker is not None and not out.exists():
+        return OutFolderError(f"OUT {out} cannot be created: {blocker} is a file, not a folder")
+    reason = exc.strerror or type(exc).__name__
+    where = f" ({exc.filename})" if exc.filename and Path(exc.filename) != out else ""
+    return OutFolderError(f"OUT {out} cannot be written: {reason}{where}")
+
+
+def _open_lock_file(out: Path, path: Path) -> int:
+    """``out`` created if needed and its lock file opened for writing (a file descriptor)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        return os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise out_problem(out, exc) from None
+
+
 @contextmanager
 def out_lock(out: Path, command: str = "") -> Iterator[Path]:
-    """Hold the lock of ``out`` (created if needed) or raise :class:`OutLocked` at once."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Hold the lock of ``out`` (created if needed) or raise :class:`OutLocked` at once;
+    :class:`OutFolderError` when ``out`` cannot be created or written (a file, read-only, no access)."""
     path = out / LOCK_FILE
-    handle = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    handle = _open_lock_file(out, path)
     try:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)

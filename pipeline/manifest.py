@@ -13,13 +13,16 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 import sqlite3
+import tempfile
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ingest.writer import file_sha256
+from pipeline.errors import OutFolderError
 
 MANIFEST_FILE = "manifest.sqlite"
 CAMPAIGN = "*"  # the run name of campaign-wide stages (report)
@@ -293,6 +296,53 @@ def open_manifest(out: Path) -> Manifest:
     connection.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
     connection.commit()
     return Manifest(out, connection)
+
+
+def open_manifest_readonly(out: Path) -> Manifest:
+    """Open an existing ``OUT/manifest.sqlite`` only to read it, also on a read-only OUT.
+
+    A WAL database is opened with ``mode=ro`` where SQLite can use (or create) its ``-wal`` and
+    ``-shm`` files beside it. Where it cannot (a read-only folder): without a ``-wal`` file the last
+    writer closed cleanly (its checkpoint emptied and removed the WAL), so ``immutable=1`` reads the
+    main file alone; with one (a writer killed), the database and its WAL are copied to a temporary
+    folder and read into memory there, so no committed row is missed.
+    """
+    path = (out / MANIFEST_FILE).resolve()
+    connection = _try_connect(f"{path.as_uri()}?mode=ro")
+    if connection is None and not Path(f"{path}-wal").exists():
+        connection = _try_connect(f"{path.as_uri()}?mode=ro&immutable=1")
+    if connection is None:
+        connection = _copy_to_memory(path)
+    if connection is None:
+        raise OutFolderError(f"OUT {out}: {MANIFEST_FILE} cannot be read (not a tirepipe manifest?)")
+    return Manifest(out, connection)
+
+
+def _try_connect(uri: str) -> sqlite3.Connection | None:
+    """A connection to ``uri`` that can read the stages table, or None."""
+    connection = sqlite3.connect(uri, uri=True)
+    try:
+        connection.execute("SELECT count(*) FROM stages").fetchone()
+    except sqlite3.DatabaseError:
+        connection.close()
+        return None
+    return connection
+
+
+def _copy_to_memory(path: Path) -> sqlite3.Connection | None:
+    """The database ``path`` with its ``-wal`` applied, in memory (read through a temporary copy)."""
+    with tempfile.TemporaryDirectory(prefix="tirepipe-manifest-") as folder:
+        copy = Path(folder) / path.name
+        for suffix in ("", "-wal"):
+            if Path(f"{path}{suffix}").exists():
+                shutil.copyfile(f"{path}{suffix}", f"{copy}{suffix}")
+        source = _try_connect(str(copy))
+        if source is None:
+            return None
+        memory = sqlite3.connect(":memory:")
+        source.backup(memory)
+        source.close()
+    return memory
 
 
 def now() -> tuple[float, float]:

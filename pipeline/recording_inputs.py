@@ -8,11 +8,21 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ingest.writer import file_sha256
 from pipeline.config import ConfigError
+from pipeline.manifest import tree_files
 from pipeline.overview_inputs import IngestedStreams
 from pipeline.roles_io import RolesMissing, WheelSignals, instrumented_wheels, load_roles, load_wheel
 from reports.inputs import ReportInputs
-from reports.recording import VEHICLE_ROLES, WheelData, maneuver_windows, recording_options, truth_frame
+from reports.recording import (
+    VEHICLE_ROLES,
+    WheelData,
+    inputs_digest,
+    maneuver_windows,
+    recording_options,
+    recording_uuid,
+    truth_frame,
+)
 
 
 def wheel_data(signals: WheelSignals, revolutions: pd.DataFrame | None = None) -> WheelData:
@@ -58,10 +68,20 @@ def vehicle_series(run_folder: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]
     }
 
 
+def ingested_digests(folder: Path) -> list[str]:
+    """``<relative name>:<sha256>`` of every file of an ingested run folder (hidden files left out),
+    sorted by name (the recording's signals are read from them; the features, modes and truth are
+    hashed as tables)."""
+    files = tree_files(folder)
+    return [f"{name}:{file_sha256(files[name])}" for name in sorted(files)]
+
+
 def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any]:
     """Keyword arguments of :func:`reports.recording.write_recording` for ``run``: its wheels,
-    vehicle roles, features, modes, truth, the level-of-detail options and every ingested stream
-    (:class:`pipeline.overview_inputs.IngestedStreams`)."""
+    vehicle roles, features, modes, truth, the level-of-detail options, every ingested stream
+    (:class:`pipeline.overview_inputs.IngestedStreams`) and the ``recording_id``: a UUID made from the
+    run, the sha256 of each of its ingested files, its feature, mode and truth tables and the options
+    (:func:`reports.recording.recording_uuid`), so a rewrite from the same inputs keeps the id."""
     folder = out / "ingested" / f"run={run}"
     revs = inputs.revolutions
     revs = (
@@ -83,12 +103,17 @@ def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any
     windows = list(options.pop("full_rate_windows_s", []))
     if options.pop("events"):
         windows += maneuver_windows(vehicle, t0)
+    truth = truth_frame(revs)
+    tables = inputs_digest({}, {}, revs, modes, truth, windows, options.get("decimate_to_hz", 0.0))
     return {
+        "recording_id": recording_uuid(
+            run, [tables, repr(sorted(options.items())), *ingested_digests(folder)]
+        ),
         "wheels": wheels,
         "vehicle": vehicle,
         "features": revs,
         "modes": modes,
-        "truth": truth_frame(revs),
+        "truth": truth,
         "full_rate_windows_s": windows,
         "streams": IngestedStreams(folder),
         **options,

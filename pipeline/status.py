@@ -51,7 +51,7 @@ def status(out: Path, logdir: Path | None = None, config_path: Path | None = Non
     if not (out / mf.MANIFEST_FILE).is_file():
         return []
     rows: list[StatusRow] = []
-    with mf.open_manifest(out) as manifest:
+    with mf.open_manifest_readonly(out) as manifest:
         if logdir is None or not Path(logdir).is_dir():
             return [StatusRow(r.run, r.stage, _state(r.status, r.error, None)) for r in manifest.status()]
         campaign = load_campaign(Path(logdir), config_path)

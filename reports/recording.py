@@ -60,11 +60,13 @@ as well. The SDK writing a file sends nothing.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import re
 import time
-from collections.abc import Mapping, Sequence
+import uuid
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -89,9 +91,11 @@ __all__ = [
     "StreamSource",
     "WheelData",
     "entity_part",
+    "inputs_digest",
     "maneuver_windows",
     "recording_blueprint",
     "recording_options",
+    "recording_uuid",
     "rerun_env",
     "spectrogram",
     "truth_frame",
@@ -612,6 +616,7 @@ def write_recording(
     decimate_to_hz: float = 200.0,
     max_full_rate_s: float = 20.0,
     streams: StreamSource | None = None,
+    recording_id: str | None = None,
 ) -> RecordingSummary:
     """Write the Rerun recording of one run to ``path`` (with its blueprint) and summarise it.
 
@@ -629,6 +634,9 @@ def write_recording(
         max_full_rate_s: the first seconds of the run logged at full rate (``inf``: everything).
         streams: every ingested stream of the run (:class:`reports.inputs.StreamSource`), logged as
             ``/streams/<stream>/<channel>`` (see :func:`stream_entities`, :func:`_write_series`).
+        recording_id: the recording's id (a UUID string); None: :func:`recording_uuid` of ``run_id``
+            and a digest of the in-memory inputs (:func:`inputs_digest`), so identical inputs give
+            one id and reopening a rewritten run replaces it in the viewer.
 
     The run start is the earliest sample of the wheels, the vehicle signals and the streams.
     """
@@ -651,7 +659,15 @@ def write_recording(
     entities = stream_entities(channels)
     stream_paths = list(dict.fromkeys(path.rsplit("/", 1)[0] for path in entities.values()))
     blueprint = recording_blueprint(list(wheels), list(vehicle), truth is not None, stream_paths)
-    rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
+    if recording_id is None:
+        recording_id = recording_uuid(
+            run_id, [inputs_digest(wheels, vehicle, features, modes, truth, windows, decimate_to_hz)]
+        )
+    _stable_blueprint_ids(blueprint, recording_id)
+    # no automatic properties (their start time is the wall clock): name and start are sent below
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id, send_properties=False)
+    rec.set_log_time_enabled(False)  # no wall-clock timeline: the same inputs give the same data
+    rec.set_log_tick_enabled(False)
     rec.save(path)
     with rec:
         rec.send_blueprint(blueprint, make_active=True, make_default=True)  # opens with this layout
@@ -688,6 +704,74 @@ def write_recording(
     return RecordingSummary(
         path, run_id, size, time.perf_counter() - began, t0, duration_s, windows, w.rows, notes
     )
+
+
+# --------------------------------------------------------------------------------------------
+# recording id
+# --------------------------------------------------------------------------------------------
+
+_ID_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "https://tirepipe/recordings")
+
+
+def recording_uuid(run_id: str, digests: Iterable[str]) -> str:
+    """The recording id of ``run_id`` made from ``digests`` (content hashes of what the recording is
+    made from, e.g. the sha256 of each input file, in a fixed order): a name-based UUID (version 5),
+    the same for the same run and inputs, another one when any input changes."""
+    digest = hashlib.sha256(run_id.encode() + b"\0")
+    for item in digests:
+        digest.update(item.encode() + b"\0")
+    return str(uuid.uuid5(_ID_NAMESPACE, digest.hexdigest()))
+
+
+def _update_array(digest: Any, values: Any) -> None:
+    array = np.ascontiguousarray(np.asarray(values))
+    if array.dtype == object:
+        digest.update("\0".join(map(str, array.ravel())).encode())
+    else:
+        digest.update(array.dtype.str.encode() + str(array.shape).encode() + array.tobytes())
+
+
+def inputs_digest(
+    wheels: Mapping[str, WheelData],
+    vehicle: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    features: pd.DataFrame,
+    modes: pd.DataFrame,
+    truth: pd.DataFrame | None,
+    windows_s: Sequence[tuple[float, float]],
+    decimate_to_hz: float,
+) -> str:
+    """SHA-256 (hex) of the in-memory inputs of :func:`write_recording` other than the streams
+    (their channels are hashed by name only: pass ``recording_id`` from the files' hashes, as
+    :func:`pipeline.recording_inputs.recording_inputs` does, to cover their data)."""
+    digest = hashlib.sha256(repr((list(windows_s), float(decimate_to_hz))).encode())
+    for name in sorted(wheels):
+        data = wheels[name]
+        digest.update(name.encode() + repr(data.sample_rate_hz).encode())
+        for values in (data.time_ns, data.radial, data.circ, data.lat, data.angle_rad, data.omega_rad_s):
+            _update_array(digest, np.empty(0) if values is None else values)
+    for name in sorted(vehicle):
+        digest.update(name.encode())
+        for values in vehicle[name]:
+            _update_array(digest, values)
+    for frame in (features, modes, truth if truth is not None else pd.DataFrame()):
+        digest.update(repr(list(frame.columns)).encode())
+        for column in frame.columns:
+            _update_array(digest, frame[column].to_numpy())
+    return digest.hexdigest()
+
+
+def _stable_blueprint_ids(blueprint: rrb.Blueprint, recording_id: str) -> None:
+    """Replace the random ids of the blueprint's containers and views (``uuid4`` in rerun) by ids
+    made from ``recording_id`` and each one's place in the layout, so the layout is byte-stable."""
+    root = getattr(blueprint, "root_container", None)
+    stack: list[Any] = [root] if root is not None else []
+    index = 0
+    while stack:
+        node = stack.pop(0)
+        node.id = uuid.uuid5(uuid.UUID(recording_id), f"blueprint/{index}")
+        index += 1
+        if isinstance(node, rrb.Container):
+            stack.extend(item for item in node.contents if isinstance(item, (rrb.Container, rrb.View)))
 
 
 # --------------------------------------------------------------------------------------------

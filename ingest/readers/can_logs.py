@@ -96,9 +96,12 @@ def _guarded(path: Path, name: str, tables: Iterator[pa.Table]) -> Iterator[pa.T
 
 
 def _reader(
-    name: str, parse: Parser, reports_progress: bool
+    name: str, parse: Parser, reports_progress: bool, frames_required: bool = True
 ) -> Callable[[Path, ReadContext], Iterator[Chunk]]:
-    """The ``read`` of a CAN log format; ``reports_progress``: ``parse`` takes a ``progress`` keyword."""
+    """The ``read`` of a CAN log format; ``reports_progress``: ``parse`` takes a ``progress`` keyword;
+    ``frames_required``: a file without a single frame (0 bytes, or a header only) is a failed file
+    (:class:`CorruptRecord`), not a log of 0 rows (when the parser noted why it read nothing, the
+    ingest names those reasons instead)."""
 
     def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         """``can_raw`` chunks, each followed by its decoded DBC message chunks."""
@@ -109,22 +112,33 @@ def _reader(
         progress: dict[str, Progress] = {"progress": ctx.report_progress} if reports_progress else {}
         decoding = LogDecoding(ctx)
         tables = _guarded(path, name, parse(path, notify, name, **progress))
+        frames, first_notice = 0, len(ctx.notices)
         for table in rechunk(tables, ctx.chunk_rows):
+            frames += table.num_rows
             yield Chunk(CAN_RAW_STREAM, table)
             yield from decoding.decode(table)
+        if frames_required and frames == 0 and not any(n.path == path for n in ctx.notices[first_notice:]):
+            raise CorruptRecord(path, name, _no_frames(path))
         decoding.finish(path)
 
     return read
 
 
-BLF_READER = Reader("blf", (".blf",), can_read_blf, _reader("blf", read_blf, True), VERSION)
+def _no_frames(path: Path) -> str:
+    """Why a CAN text log without frames failed: empty, or its header only."""
+    size = path.stat().st_size
+    what = "the file is empty (0 bytes)" if size == 0 else f"no CAN frame in its {size} bytes (a header only)"
+    return f"{what}: not a CAN log"
+
+
+BLF_READER = Reader("blf", (".blf",), can_read_blf, _reader("blf", read_blf, True, False), VERSION)
 ASC_READER = Reader("asc", (".asc",), can_read_asc, _reader("asc", read_asc, True), VERSION)
 TRC_READER = Reader("trc", (".trc",), can_read_trc, _reader("trc", read_trc, True), VERSION)
 CANDUMP_READER = Reader(
     "candump", (".log",), can_read_candump, _reader("candump", read_candump, True), VERSION
 )
-CAN_CSV_READER = Reader(
-    "can_csv", (".csv",), can_read_can_csv, _reader("can_csv", read_can_csv, True), VERSION
-)
+# no suffix: a ``.csv`` is a CAN-frame CSV only by its header; any other CSV (empty, damaged, a DAQ
+# table) goes to the generic CSV reader, which names what is wrong with it
+CAN_CSV_READER = Reader("can_csv", (), can_read_can_csv, _reader("can_csv", read_can_csv, True), VERSION)
 
 READERS = (BLF_READER, ASC_READER, TRC_READER, CANDUMP_READER, CAN_CSV_READER)

@@ -38,6 +38,8 @@ Rows with the wrong number of fields (a truncated last line) are dropped with a 
 
 from __future__ import annotations
 
+import codecs
+import io
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -407,6 +409,67 @@ def _iso_ns(column: pa.Array, path: Path) -> np.ndarray:
     return pc.cast(stamps, pa.int64()).to_numpy(zero_copy_only=False)
 
 
+_CHECK_BYTES = 16 << 20
+
+
+def _is_utf8(handle: io.BufferedIOBase) -> bool:
+    """Whether the rest of ``handle`` is valid UTF-8 (ASCII blocks pass at memory speed; the
+    position is left at the end)."""
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    try:
+        while block := handle.read(_CHECK_BYTES):
+            if not (block.isascii() and not decoder.getstate()[0]):
+                decoder.decode(block)
+        decoder.decode(b"", final=True)
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
+class _Utf8Lines(io.RawIOBase):
+    """The lines of ``handle`` (from its position) that are valid UTF-8; the others are dropped and
+    listed in ``dropped`` as ``line <number in the file>: <first bytes>``."""
+
+    def __init__(self, handle: io.BufferedIOBase, first_line: int) -> None:
+        super().__init__()
+        self._handle = handle
+        self._buffer = bytearray()
+        self._number = first_line - 1
+        self.dropped: list[str] = []
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, target: bytearray | memoryview) -> int:  # type: ignore[override]
+        while len(self._buffer) < len(target):
+            line = self._handle.readline()
+            if not line:
+                break
+            self._number += 1
+            try:
+                line.decode("utf-8")
+            except UnicodeDecodeError:
+                self.dropped.append(f"line {self._number}: {line[:60]!r}")
+                continue
+            self._buffer += line
+        size = min(len(target), len(self._buffer))
+        target[:size] = self._buffer[:size]
+        del self._buffer[:size]
+        return size
+
+
+def _data_source(handle: io.BufferedIOBase, offset: int) -> io.BufferedIOBase | _Utf8Lines:
+    """``handle`` at the data (``offset``, bytes) when the data is UTF-8 (the fast path), else a
+    :class:`_Utf8Lines` over it that skips the lines that are not."""
+    handle.seek(offset)
+    if _is_utf8(handle):
+        handle.seek(offset)
+        return handle
+    handle.seek(0)
+    first_line = handle.read(offset).count(b"\n") + 1
+    return _Utf8Lines(handle, first_line)
+
+
 def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     """Yield the file as one stream named after the file stem (see the module docstring)."""
     path = Path(path)
@@ -431,9 +494,9 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     clock = _Clock(layout, time_k, rate_hz)
     fields = None
     with path.open("rb") as handle:
-        handle.seek(layout.data_offset)
+        source = _data_source(handle, layout.data_offset)
         try:
-            reader = pacsv.open_csv(handle, read_opts, parse_opts, _convert_options(layout, time_k))
+            reader = pacsv.open_csv(source, read_opts, parse_opts, _convert_options(layout, time_k))
             for batch in reader:
                 if batch.num_rows == 0:
                     continue
@@ -453,6 +516,11 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
                 path, NAME, f"dropped {len(bad_rows)} rows with the wrong number of fields: {bad_rows[:3]}"
             )
         )
+    if isinstance(source, _Utf8Lines) and source.dropped:
+        dropped = source.dropped
+        ctx.notices.append(
+            Notice(path, NAME, f"skipped {len(dropped)} rows that are not UTF-8 text: {dropped[:3]}")
+        )
 
 
 def _fields(layout: Layout, time_k: int | None, batch: pa.RecordBatch) -> list[pa.Field]:
@@ -466,4 +534,5 @@ def _fields(layout: Layout, time_k: int | None, batch: pa.RecordBatch) -> list[p
     return out
 
 
-READER = Reader(name=NAME, suffixes=(".csv", ".lvm", ".txt"), can_read=can_read, read=read, version=VERSION)
+# ``.txt`` is read only by content (a numeric table): a readme or notes file is skipped, not failed
+READER = Reader(name=NAME, suffixes=(".csv", ".lvm"), can_read=can_read, read=read, version=VERSION)

@@ -213,7 +213,7 @@ PARSE_CASES = [
     ({"features": {"min_sped_m_s": 2.0}}, ["features.min_sped_m_s", "did you mean 'min_speed_m_s'"]),
     ({"features": {"min_speed_m_s": "fast"}}, ["features.min_speed_m_s: expected a finite number"]),
     ({"recordings": {"decimate_hz": 100}}, ["recordings.decimate_hz", "did you mean 'decimate_to_hz'"]),
-    ({"recordings": {"decimate_to_hz": -1}}, ["recordings: recordings.decimate_to_hz must be > 0"]),
+    ({"recordings": {"decimate_to_hz": -1}}, ["recordings.decimate_to_hz: expected a positive number"]),
     ({"ingest": {"csv": {"sample_rate": 1000}}}, ["ingest.csv.sample_rate", "did you mean 'sample_rate_hz'"]),
     ({"ingest": {"cvs": {"sample_rate_hz": 1000}}}, ["ingest.cvs", "did you mean 'csv'"]),
     ({"daq": {"full_scale": 5.0}}, ["daq.full_scale", "did you mean 'full_scale_v'"]),
