@@ -15,7 +15,10 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from pathlib import Path
+
+import tomli_w
 
 from datasets.generate import generate_campaign
 from pipeline.executors import SerialExecutor, open_executor
@@ -40,6 +43,10 @@ def generated_runs(campaign: str, logdir: Path) -> list[str]:
     runs = [s.run_id for s in generate_campaign(campaign, SEED, logdir)]
     for run in runs[RUNS:]:
         shutil.rmtree(logdir / run)
+    config = logdir / "campaign.toml"  # its [[runs]] must have their folders (a strict check)
+    document = tomllib.loads(config.read_text(encoding="utf-8"))
+    document["runs"] = [entry for entry in document.get("runs", []) if entry["id"] in runs[:RUNS]]
+    config.write_text(tomli_w.dumps(document), encoding="utf-8")
     return runs[:RUNS]
 
 
