@@ -116,6 +116,12 @@ class FamilyContext:
 
 
 Compute = Callable[[RoleData, str, FamilyContext], dict[str, pa.Table]]
+Summary = Callable[[Mapping[str, pa.Table]], str]
+
+
+def rows_summary(tables: Mapping[str, pa.Table]) -> str:
+    """The default one-line summary of what a family computed: rows per table."""
+    return ", ".join(f"{table.num_rows} {name} rows" for name, table in tables.items())
 
 
 @dataclass(frozen=True)
@@ -124,7 +130,8 @@ class Family:
 
     ``needs``: each entry a tuple of role names any one of which will do (``{wheel}`` is the
     wheel for a per-wheel family); ``uses``: roles taken where present; ``tables``: the names of
-    the tables ``compute`` returns; ``needs_radius``: the wheel's ``radius_m`` must be configured.
+    the tables ``compute`` returns; ``needs_radius``: the wheel's ``radius_m`` must be configured;
+    ``summary``: one line on what ``compute`` returned, for the command line.
     ``compute(data, wheel, context)`` gets ``wheel == ""`` for a family of the whole run.
     """
 
@@ -136,6 +143,7 @@ class Family:
     uses: tuple[str, ...] = ()
     needs_radius: bool = False
     description: str = ""
+    summary: Summary = rows_summary
 
     def roles_for(self, wheel: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
         """``needs`` and ``uses`` with ``{wheel}`` filled in."""

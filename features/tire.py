@@ -10,6 +10,8 @@ long the run; the result equals a whole-run pass.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import pyarrow as pa
 
@@ -227,6 +229,13 @@ def compute(data: RoleData, wheel: str, context: FamilyContext) -> dict[str, pa.
     }
 
 
+def summary(tables: Mapping[str, pa.Table]) -> str:
+    """``22/22 valid revolutions, 3 mode rows``."""
+    revs = tables["revolutions"]
+    valid = int(np.sum(revs.column("valid").to_numpy(zero_copy_only=False)))
+    return f"{valid}/{revs.num_rows} valid revolutions, {tables['modes'].num_rows} mode rows"
+
+
 FAMILY = Family(
     name="tire",
     scope="wheel",
@@ -241,5 +250,6 @@ FAMILY = Family(
     tables=("revolutions", "modes", "quality"),
     compute=compute,
     needs_radius=True,
+    summary=summary,
     description="in-tire accelerometers: contact patch, Fx, Fy, modes, quality (seed 001)",
 )

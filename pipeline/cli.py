@@ -189,13 +189,9 @@ def _features(args: argparse.Namespace) -> int:
         results = compute_features(args.out)
     errors = 0
     for result in results:
-        parts = [
-            f"{w}: {s['valid']}/{s['revolutions']} valid revolutions, {s['modes']} mode rows"
-            for w, s in sorted(result.wheels.items())
-        ]
-        ran = sorted({f"{p.family.name} {p.wheel}".strip() for p in result.families if not p.missing})
+        parts = [f"{plan.wheel or plan.family.name}: {text}" for plan, text in result.summaries]
         if not parts and not result.errors:
-            parts = [f"families ran: {', '.join(ran)}" if ran else "no feature family has its roles"]
+            parts = ["no feature family has its roles"]
         print(f"  {result.run_id:<26} " + "; ".join(parts or ["failed"]))
         for plan in result.skipped:
             where = f" on {plan.wheel}" if plan.wheel else ""

@@ -37,11 +37,11 @@ AXES = {"radial": "acc_radial", "circ": "acc_circ", "lat": "acc_lat"}
 
 @dataclass
 class RunFeatures:
-    """What the features of one run came to: per family and wheel a summary (``families``: one
-    :class:`features.family.FamilyPlan` each), and the errors that failed the run."""
+    """What the features of one run came to: the plan of every family (``families``), a one-line
+    summary of each that ran, and the errors that failed the run."""
 
     run_id: str
-    wheels: dict[str, dict] = field(default_factory=dict)  # wheel -> summary of the tire family
+    summaries: list[tuple[fam.FamilyPlan, str]] = field(default_factory=list)  # what each family ran to
     families: list[fam.FamilyPlan] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
 
@@ -159,13 +159,7 @@ def features_for_run(
             continue
         for name, table in produced.items():
             tables.setdefault(name, {})[item.wheel] = table
-        if item.family.name == "tire":
-            revs = produced["revolutions"]
-            result.wheels[item.wheel] = {
-                "revolutions": revs.num_rows,
-                "valid": int(np.sum(revs.column("valid").to_numpy(zero_copy_only=False))),
-                "modes": produced["modes"].num_rows,
-            }
+        result.summaries.append((item, item.family.summary(produced)))
     if result.errors:
         return result
     tables[FAMILIES_TABLE] = {"": families_table(result.families)}
