@@ -52,12 +52,51 @@ class Chunk:
 
 
 @dataclass(frozen=True)
+class Loss:
+    """Data a reader could not read from a file it still ingested, counted.
+
+    Attributes:
+        unit: what is counted: ``"rows"`` (samples of a DAQ stream), ``"frames"`` (CAN frames),
+            ``"messages"`` (MCAP / bag messages), ``"records"`` or ``"bytes"`` where nothing finer
+            is known.
+        kept: how many of them were read and ingested.
+        expected: how many the file's own headers, index or summary announce; None when the
+            format announces nothing (e.g. a text log cut off: how much followed is unknown).
+        stream: the stream or channel the count is of; ``""`` for the whole file.
+    """
+
+    unit: str
+    kept: int
+    expected: int | None
+    stream: str = ""
+
+    @property
+    def lost(self) -> int | None:
+        """How many were announced but not read; None when the file announces no count."""
+        return None if self.expected is None else max(self.expected - self.kept, 0)
+
+    def describe(self) -> str:
+        """``"kept 4796 of 10000 rows of stream daq"``, or with no announced count
+        ``"kept 852 frames, how many more the file held is unknown"``."""
+        of = f" of stream {self.stream}" if self.stream else ""
+        if self.expected is None:
+            return f"kept {self.kept} {self.unit}{of}, how many more the file held is unknown"
+        return f"kept {self.kept} of {self.expected} {self.unit}{of}"
+
+
+@dataclass(frozen=True)
 class Notice:
-    """Something a user should know about a file that was still ingested (e.g. recovered data)."""
+    """Something a user should know about a file that was still ingested (e.g. recovered data).
+
+    ``loss`` is set when data of the file was lost (cut off, damaged, skipped): a file with such
+    a notice is "recovered with loss" in the run's status and report; a notice without it only
+    informs (a time zone assumed, storage files read beyond the metadata).
+    """
 
     path: Path
     reader: str
     message: str
+    loss: Loss | None = None
 
 
 @dataclass(frozen=True)
