@@ -40,6 +40,10 @@ class CorruptRecord(IngestError):
     """A record, block or segment of the file is damaged (bad magic, length, checksum, compression)."""
 
 
+class ReaderCrashed(IngestError):
+    """The process reading the file died (a signal, an abort, out of memory) instead of answering."""
+
+
 class UnsupportedFile(IngestError):
     """The file is of a known kind but uses a variant no reader supports."""
 
@@ -50,3 +54,8 @@ class DbcError(IngestError):
 
 class ConfigurationError(IngestError):
     """The calibration / role configuration does not match the ingested channels."""
+
+
+class ReaderPluginError(Exception):
+    """A reader named in ``TIREPIPE_READERS`` cannot be loaded (no such module or attribute, or not
+    a :class:`ingest.model.Reader`)."""

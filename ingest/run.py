@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -11,7 +12,7 @@ from typing import Any
 import pyarrow as pa
 
 from ingest.can.accounting import dbc_table, unmatched_table
-from ingest.errors import IngestError
+from ingest.errors import ReaderCrashed
 from ingest.model import (
     CAN_DECODING_DBC_STREAM,
     CAN_DECODING_UNMATCHED_STREAM,
@@ -19,8 +20,9 @@ from ingest.model import (
     Notice,
     ReadContext,
 )
-from ingest.registry import SIDE_FILE_SUFFIXES, reader_for, run_entries
-from ingest.writer import SourceInfo, SourceWriter, file_sha256, stamp_schema, stream_name, write_table
+from ingest.reader_process import ReadRequest, ReadResult, read_isolated
+from ingest.registry import READERS_ENV, SIDE_FILE_SUFFIXES, reader_for, run_entries
+from ingest.writer import SourceInfo, file_sha256, stamp_schema, stream_name, write_table
 
 NO_LOG_FILES = "no log files in the run folder (nothing to ingest)"
 
@@ -97,62 +99,41 @@ def ingest_run_files(
         _start_file(ctx, relative, progress)
         started = time.perf_counter()
         sha = file_sha256(path)
-        writer = SourceWriter(staging, SourceInfo(path, relative, sha, reader.name, reader.version), run_id)
-        first_notice = len(ctx.notices)
+        request = ReadRequest(
+            path,
+            relative,
+            reader.name,
+            sha,
+            run_id,
+            staging,
+            ctx.dbc_paths,
+            ctx.options,
+            ctx.chunk_rows,
+            os.environ.get(READERS_ENV, ""),
+            report_progress=ctx.progress is not None,
+        )
         try:
-            for chunk in reader.read(path, ctx):
-                writer.write(chunk)
-            refuse_empty(path, reader.name, writer.rows(), ctx.notices, first_notice)
-            rows = writer.commit()
-        except Exception as exc:  # one bad file must not stop the others; a library's own error is reported
-            writer.abort()
-            message = (
-                str(exc)
-                if isinstance(exc, IngestError)
-                else (f"{path} ({reader.name} reader): unexpected {type(exc).__name__}: {exc}")
-            )
+            read = read_isolated(request, ctx.progress)
+        except ReaderCrashed as exc:
+            read = ReadResult(error=str(exc))
+        ctx.notices.extend(read.notices)
+        seconds = time.perf_counter() - started
+        if read.error:
             result.sources.append(
-                SourceResult(
-                    relative, "failed", reader.name, sha, error=message, seconds=time.perf_counter() - started
-                )
+                SourceResult(relative, "failed", reader.name, sha, error=read.error, seconds=seconds)
             )
             continue
-        except BaseException:
-            writer.abort()
-            raise
         result.sources.append(
             SourceResult(
-                relative,
-                "ingested",
-                reader.name,
-                sha,
-                tuple(sorted(rows.items())),
-                seconds=time.perf_counter() - started,
+                relative, "ingested", reader.name, sha, tuple(sorted(read.rows.items())), seconds=seconds
             )
         )
-        _finish_file(ctx, writer.source, staging, result)
+        ctx.can_decoding[:] = read.can_decoding
+        source = SourceInfo(path, relative, sha, reader.name, reader.version)
+        _finish_file(ctx, source, staging, result)
     ctx.progress = None
     result.notices.extend(ctx.notices)
     return result
-
-
-def refuse_empty(path: Path, reader: str, rows: dict[str, int], notices: list[Notice], first: int) -> None:
-    """Decide on a file whose streams hold no row at all (``rows``: rows per stream, before publishing).
-
-    When its reader recorded why (notices about ``path`` from index ``first`` of ``notices``: data
-    cut off, damaged or skipped), the file promised rows and yielded none: raises
-    :class:`~ingest.errors.IngestError` naming the file, the reader and those reasons (moved out of
-    ``notices`` into the error). Without such a notice nothing was lost, the file holds no data (an
-    MCAP or bag without messages): it stays ingested with 0 rows and a notice says so.
-    """
-    if any(rows.values()):
-        return
-    own = [n for n in notices[first:] if n.path == path]
-    if not own:
-        notices.append(Notice(path, reader, "the file holds no data: ingested with 0 rows"))
-        return
-    notices[first:] = [n for n in notices[first:] if n.path != path]
-    raise IngestError(path, reader, "no rows could be read: " + "; ".join(n.message for n in own))
 
 
 def _unique(paths: tuple[Path, ...]) -> tuple[Path, ...]:

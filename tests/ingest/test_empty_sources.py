@@ -13,7 +13,8 @@ from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
 
 from ingest.errors import IngestError
 from ingest.model import Notice
-from ingest.run import ingest_run_files, refuse_empty
+from ingest.reader_process import refuse_empty
+from ingest.run import ingest_run_files
 from pipeline.cli import main
 
 REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
