@@ -18,6 +18,8 @@ from pipeline.errors import OutFolderError, PipelineError, UsageError
 from pipeline.lock import out_lock
 from pipeline.manifest import STAGES
 
+STRICT_HELP = "exit 1 when a file was ingested with data lost (recovered with loss); default: exit 0"
+
 
 class _Parser(argparse.ArgumentParser):
     """An argument parser that raises :class:`UsageError` instead of exiting."""
@@ -43,6 +45,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     ingest = sub.add_parser("ingest", help="raw logs -> OUT/ingested/")
     _log_options(ingest)
+    ingest.add_argument("--strict", action="store_true", help=STRICT_HELP)
 
     for name, text in (
         ("features", "OUT/ingested/ -> OUT/features/"),
@@ -93,6 +96,7 @@ def _log_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _parallel_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--strict", action="store_true", help=STRICT_HELP)
     parser.add_argument(
         "--workers", type=int, help="worker processes on this machine (default: one per core; 1: serial)"
     )
@@ -142,7 +146,7 @@ def _ingest(args: argparse.Namespace) -> int:
         outcomes = ingest_campaign(
             args.logdir, args.out, args.config, lambda i, n, run: WithinItem(f"[ingest {i}/{n}] {run}")
         )
-    failed = config_errors = 0
+    failed = config_errors = lost = 0
     for outcome in outcomes:
         sources = outcome.ingest.sources
         counts = {s: sum(1 for x in sources if x.status == s) for s in ("ingested", "failed", "skipped")}
@@ -159,8 +163,10 @@ def _ingest(args: argparse.Namespace) -> int:
                 print(f"tirepipe: error: {source.error}", file=sys.stderr)
             elif source.status == "skipped":
                 print(f"    skipped {source.relative_name}: {source.error}")
-        for notice in outcome.ingest.notices:
-            print(f"    note: {notice.path.name} ({notice.reader}): {notice.message}")
+        for note in outcome.notes:
+            loss = f" [{note.loss_text()}]" if note.is_loss else ""
+            print(f"    note: {note.text()} ({note.reader}){loss}")
+            lost += note.is_loss
         for reason in outcome.configuration_errors:
             config_errors += 1
             print(f"tirepipe: configuration error in run {outcome.run_id}: {reason}", file=sys.stderr)
@@ -178,6 +184,9 @@ def _ingest(args: argparse.Namespace) -> int:
     )
     if config_errors:
         return 2
+    if args.strict and lost and not failed:
+        print(f"tirepipe: error: --strict: data lost at ingest ({lost} notes above)", file=sys.stderr)
+        return 1
     return 1 if failed else 0
 
 
@@ -290,9 +299,10 @@ def _check_configuration(logdir: Path, config_path: Path | None) -> None:
     check_run_folders(campaign_config(logdir, config_path), [d.name for d in run_folders(logdir)])
 
 
-def _print_summary(summary, what: str, out: Path) -> int:
+def _print_summary(summary, what: str, out: Path, strict: bool = False) -> int:
     """Print the summary of a ``run`` / ``reprocess``; the exit code: 2 when a stage failed on the
-    configuration, 1 while any stage failed now or stays quarantined from before, else 0."""
+    configuration, 1 while any stage failed now or stays quarantined from before (or, ``strict``,
+    a run's files were ingested with data lost), else 0."""
     for item in summary.failed:
         print(f"tirepipe: error: {item.run} {item.stage}: {item.error}", file=sys.stderr)
     counts: dict[str, dict[str, int]] = {}
@@ -309,6 +319,12 @@ def _print_summary(summary, what: str, out: Path) -> int:
         for row in summary.quarantined:
             print(f"    {row.run} {row.stage}: quarantined (failed before, inputs unchanged): {row.error}")
         print(f"  why and what to change: tirepipe status {out}")
+    if summary.recovered:
+        files = sum(len({n.file for n in r.losses}) for r in summary.recovered)
+        print(f"  recovered with loss ({files} files in {len(summary.recovered)} runs):")
+        for recovered in summary.recovered:
+            for note in recovered.losses:
+                print(f"    {recovered.run}: {note.loss_text()}")
     if summary.did_work:
         state = "did work"
     elif summary.quarantined:
@@ -318,6 +334,11 @@ def _print_summary(summary, what: str, out: Path) -> int:
     print(f"{what}: {state} ({summary.seconds:.2f} s)")
     if summary.configuration_failed:
         return 2
+    if strict and summary.recovered:
+        print(
+            f"tirepipe: error: --strict: {len(summary.recovered)} runs lost data at ingest", file=sys.stderr
+        )
+        return 1
     return 0 if summary.ok else 1
 
 
@@ -334,7 +355,7 @@ def _run(args: argparse.Namespace) -> int:
         summary = run_campaign(
             args.logdir, args.out, args.config, executor=executor, selection=selection, progress=Progress()
         )
-    return _print_summary(summary, f"run of {args.logdir} into {args.out}", args.out)
+    return _print_summary(summary, f"run of {args.logdir} into {args.out}", args.out, args.strict)
 
 
 def _reprocess(args: argparse.Namespace) -> int:
@@ -353,7 +374,7 @@ def _reprocess(args: argparse.Namespace) -> int:
         summary = run_campaign(
             logdir, args.out, config, executor=executor, selection=selection, progress=Progress()
         )
-    return _print_summary(summary, f"reprocess of {args.out} (logs {logdir})", args.out)
+    return _print_summary(summary, f"reprocess of {args.out} (logs {logdir})", args.out, args.strict)
 
 
 def _status(args: argparse.Namespace) -> int:

@@ -15,6 +15,7 @@ from ingest.registry import SIDE_FILE_SUFFIXES
 from ingest.run import FileProgress, RunIngest, ingest_run_files
 from ingest.writer import publish_run, staging_folder
 from pipeline.config import CampaignConfig, load_config
+from pipeline.ingest_notes import IngestNote, notes_from_notices, write_notes_file
 
 CONFIG_FILE = "campaign.toml"
 CONFIGURATION_ERROR = "configuration error: "  # how a stage's error text starts when campaign.toml is wrong
@@ -26,6 +27,12 @@ class RunOutcome:
     run_id: str
     ingest: RunIngest
     roles: RolesResult = field(default_factory=RolesResult)
+    run_dir: Path = Path()
+
+    @property
+    def notes(self) -> tuple[IngestNote, ...]:
+        """The readers' notices on the run's files, the losses among them counted."""
+        return notes_from_notices(self.ingest.notices, self.run_dir)
 
     @property
     def configuration_errors(self) -> list[str]:
@@ -96,12 +103,13 @@ def ingest_one_run(
     staging = staging_folder(ingested, run_id)
     options = {k: dict(v) for k, v in config.ingest_options.items()}
     result = ingest_run_files(run_dir, run_id, staging, config.dbc_files, options, progress)
-    outcome = RunOutcome(run_id, result)
+    outcome = RunOutcome(run_id, result, run_dir=run_dir)
     if config.channels:
         outcome.roles = build_roles(staging, config.channels)
     if outcome.roles.errors:  # a role's channel is wrong: a configuration error, nothing published
         shutil.rmtree(staging, ignore_errors=True)
         return outcome
+    write_notes_file(staging, outcome.notes)
     publish_run(staging, ingested, run_id)
     return outcome
 

@@ -17,17 +17,18 @@ import shutil
 import sqlite3
 import tempfile
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ingest.writer import file_sha256
 from pipeline.errors import OutFolderError
+from pipeline.ingest_notes import IngestNote, dump_notes, load_notes
 
 MANIFEST_FILE = "manifest.sqlite"
 CAMPAIGN = "*"  # the run name of campaign-wide stages (report)
 STAGES = ("ingest", "features", "report")
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS stages (
@@ -42,9 +43,15 @@ CREATE TABLE IF NOT EXISTS stages (
     started_at REAL NOT NULL,       -- Unix time, s
     ended_at REAL NOT NULL,
     duration_s REAL NOT NULL,
+    notes TEXT NOT NULL DEFAULT '[]', -- JSON: the ingest's notes on the run's files (ingest_notes)
     PRIMARY KEY (run, stage)
 )
 """
+_COLUMNS = (
+    "run, stage, status, error, config_hash, code_version, inputs, outputs, started_at, ended_at, "
+    "duration_s, notes"
+)
+_ADD_NOTES = "ALTER TABLE stages ADD COLUMN notes TEXT NOT NULL DEFAULT '[]'"  # a version-1 manifest
 
 
 @dataclass(frozen=True)
@@ -79,6 +86,7 @@ class StageRow:
     started_at: float
     ended_at: float
     duration_s: float
+    notes: tuple[IngestNote, ...] = ()
 
 
 def text_hash(text: str | bytes) -> str:
@@ -170,10 +178,16 @@ class Manifest:
 
     out: Path
     connection: sqlite3.Connection = field(repr=False)
+    _selected: str = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # a version-1 manifest opened read-only cannot gain its notes column: it reads as no note
+        has_notes = "notes" in _column_names(self.connection)
+        self._selected = _COLUMNS if has_notes else _COLUMNS.replace("notes", "'[]' AS notes")
 
     def row(self, run: str, stage: str) -> StageRow | None:
         found = self.connection.execute(
-            "SELECT * FROM stages WHERE run = ? AND stage = ?", (run, stage)
+            f"SELECT {self._selected} FROM stages WHERE run = ? AND stage = ?", (run, stage)
         ).fetchone()
         return None if found is None else _row(found)
 
@@ -219,12 +233,13 @@ class Manifest:
         started_at: float,
         ended_at: float,
         duration_s: float,
+        notes: Sequence[IngestNote] = (),
     ) -> None:
         if status not in ("ok", "failed"):
             raise ValueError(f"status is ok or failed, got {status!r}")
         with self.connection:
             self.connection.execute(
-                "INSERT OR REPLACE INTO stages VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                f"INSERT OR REPLACE INTO stages ({_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (
                     run,
                     stage,
@@ -237,6 +252,7 @@ class Manifest:
                     started_at,
                     ended_at,
                     duration_s,
+                    dump_notes(notes),
                 ),
             )
 
@@ -256,7 +272,7 @@ class Manifest:
 
     def status(self) -> list[StageRow]:
         """Every recorded row, by run (campaign rows last) and stage order."""
-        rows = [_row(r) for r in self.connection.execute("SELECT * FROM stages")]
+        rows = [_row(r) for r in self.connection.execute(f"SELECT {self._selected} FROM stages")]
         return sorted(rows, key=lambda r: (r.run == CAMPAIGN, r.run, STAGES.index(r.stage)))
 
     def close(self) -> None:
@@ -270,7 +286,7 @@ class Manifest:
 
 
 def _row(found: tuple) -> StageRow:
-    run, stage, status, error, config_hash, version, inputs, outputs, started, ended, duration = found
+    run, stage, status, error, config_hash, version, inputs, outputs, started, ended, duration, notes = found
     return StageRow(
         run,
         stage,
@@ -283,6 +299,7 @@ def _row(found: tuple) -> StageRow:
         started,
         ended,
         duration,
+        load_notes(notes),
     )
 
 
@@ -293,6 +310,8 @@ def open_manifest(out: Path) -> Manifest:
     connection.execute("PRAGMA journal_mode=WAL")
     connection.execute("PRAGMA synchronous=NORMAL")
     connection.execute(_SCHEMA)
+    if "notes" not in _column_names(connection):
+        connection.execute(_ADD_NOTES)
     connection.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
     connection.commit()
     return Manifest(out, connection)
@@ -316,6 +335,10 @@ def open_manifest_readonly(out: Path) -> Manifest:
     if connection is None:
         raise OutFolderError(f"OUT {out}: {MANIFEST_FILE} cannot be read (not a tirepipe manifest?)")
     return Manifest(out, connection)
+
+
+def _column_names(connection: sqlite3.Connection) -> list[str]:
+    return [row[1] for row in connection.execute("PRAGMA table_info(stages)")]
 
 
 def _try_connect(uri: str) -> sqlite3.Connection | None:

@@ -28,7 +28,8 @@ import pyarrow.parquet as pq
 from ingest.calibration import CLOCK_STREAM, DERIVED_PREFIXES, ROLES_PREFIX
 from ingest.model import CAN_DECODING_DBC_STREAM, CAN_DECODING_UNMATCHED_STREAM, CAN_RAW_STREAM, TIME_COLUMN
 from pipeline.features_stage import FAMILIES_TABLE
-from reports.inputs import ChannelPlot, ChannelSeries, Envelope, RunOverview, StreamPlot
+from pipeline.ingest_notes import IngestNote, read_notes_file
+from reports.inputs import INGEST_NOTE_COLUMNS, ChannelPlot, ChannelSeries, Envelope, RunOverview, StreamPlot
 from reports.overview import families_text
 
 MAX_PLOTTED_CHANNELS = 12  # per stream; beyond it the most varying ones
@@ -460,7 +461,18 @@ def run_overview(out: Path, run: str, limit: int = MAX_PLOTTED_CHANNELS) -> RunO
         families=read_families(out, run),
         t0_ns=clock.t0_ns,
         notes=list(clock.notes),
+        ingest_notes=ingest_notes_frame(read_notes_file(folder)),
     )
+
+
+def ingest_notes_frame(notes: Sequence[IngestNote]) -> pd.DataFrame:
+    """The notes of a run's ingest as the overview's table (:data:`INGEST_NOTE_COLUMNS`), losses
+    first."""
+    rows = [
+        {"file": n.file, "reader": n.reader, "lost": n.count_text(), "note": n.message}
+        for n in sorted(notes, key=lambda n: not n.is_loss)
+    ]
+    return pd.DataFrame(rows, columns=INGEST_NOTE_COLUMNS)
 
 
 def overview_summary(out: Path, runs: Sequence[str]) -> pd.DataFrame:

@@ -20,6 +20,7 @@ from pathlib import Path
 from pipeline import manifest as mf
 from pipeline.config import check_run_folders
 from pipeline.executors import SerialExecutor, slots
+from pipeline.ingest_notes import IngestNote, losses
 from pipeline.ingest_stage import (
     CONFIG_FILE,
     CONFIGURATION_ERROR,
@@ -58,6 +59,15 @@ class StageResult:
     reason: str  # why it ran or was skipped
     error: str = ""
     seconds: float = 0.0
+    notes: tuple[IngestNote, ...] = ()  # an ingest's notes on the run's files
+
+
+@dataclass(frozen=True)
+class Recovered:
+    """A run whose files were ingested with data lost (counted in ``losses``)."""
+
+    run: str
+    losses: tuple[IngestNote, ...]
 
 
 @dataclass
@@ -68,6 +78,7 @@ class RunSummary:
     stages: list[StageResult] = field(default_factory=list)
     seconds: float = 0.0
     quarantined: list[mf.StageRow] = field(default_factory=list)
+    recovered: list[Recovered] = field(default_factory=list)  # now or before: the manifest's state
 
     @property
     def did_work(self) -> bool:
@@ -307,9 +318,13 @@ class _Runner:
             item.started_at,
             time.time(),
             outcome.seconds,
+            outcome.notes,
         )
         action = "failed" if outcome.error else "ran"
-        self._add(StageResult(item.run, item.stage, action, item.reason, outcome.error, outcome.seconds))
+        result = StageResult(
+            item.run, item.stage, action, item.reason, outcome.error, outcome.seconds, outcome.notes
+        )
+        self._add(result)
         if item.stage == "ingest":
             self.settled[item.run] = None
         elif item.stage == "features":
@@ -362,6 +377,17 @@ def _still_failed(manifest: mf.Manifest, runs: list[str], done: list[StageResult
         and row.run not in failed_now
     ]
     return sorted(rows, key=lambda r: (order.get(r.run, len(order)), mf.STAGES.index(r.stage)))
+
+
+def recovered_runs(manifest: mf.Manifest, runs: list[str]) -> list[Recovered]:
+    """The runs of the log folder whose recorded ingest lost data of a file, in run order."""
+    found = []
+    for run in runs:
+        row = manifest.row(run, "ingest")
+        lost = tuple(losses(row.notes)) if row is not None else ()
+        if lost:
+            found.append(Recovered(run, lost))
+    return found
 
 
 def clean_leftovers(out: Path) -> list[Path]:
@@ -428,6 +454,7 @@ def run_campaign(
             runner.results, key=lambda r: (order.get(r.run, len(order)), mf.STAGES.index(r.stage))
         )
         summary.quarantined = _still_failed(manifest, runs, summary.stages)
+        summary.recovered = recovered_runs(manifest, runs)
     summary.seconds = time.perf_counter() - started
     return summary
 

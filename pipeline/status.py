@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline import manifest as mf
+from pipeline.ingest_notes import loss_summary
 from pipeline.ingest_stage import SOURCES_FILE, run_folders
 from pipeline.stage_inputs import (
     LoadedCampaign,
@@ -39,7 +40,8 @@ def read_sources(out: Path) -> tuple[Path, Path | None] | None:
 
 def status(out: Path, logdir: Path | None = None, config_path: Path | None = None) -> list[StatusRow]:
     """Per run and stage: ``up to date``, ``stale (why)``, ``failed (error); quarantined ...`` or,
-    for the later stages of a failed run, ``quarantined (why)``.
+    for the later stages of a failed run, ``quarantined (why)``; an ingest that lost data of a file
+    adds ``; recovered with loss: <file>: kept <n> of <m> <unit> ...``.
 
     Compares the manifest with the log folder (by default the one recorded in ``OUT/sources.json``)
     without running or recording anything.
@@ -53,7 +55,7 @@ def status(out: Path, logdir: Path | None = None, config_path: Path | None = Non
     rows: list[StatusRow] = []
     with mf.open_manifest_readonly(out) as manifest:
         if logdir is None or not Path(logdir).is_dir():
-            return [StatusRow(r.run, r.stage, _state(r.status, r.error, None)) for r in manifest.status()]
+            return [StatusRow(r.run, r.stage, _state_of(r, None)) for r in manifest.status()]
         campaign = load_campaign(Path(logdir), config_path)
         folders = run_folders(Path(logdir))
         runs = [d.name for d in folders]
@@ -98,7 +100,9 @@ def _run_states(
 def _state_of(row: mf.StageRow | None, why: str | None) -> str:
     if row is None:
         return f"stale ({why or 'never run'})"
-    return _state(row.status, row.error, why)
+    state = _state(row.status, row.error, why)
+    lost = loss_summary(row.notes)
+    return f"{state}; {lost}" if lost and not why else state
 
 
 def _state(status_: str, error: str, why: str | None) -> str:

@@ -8,6 +8,7 @@ the task, so no output is ever recorded under the wrong code version.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import socket
 import time
@@ -17,6 +18,7 @@ from pathlib import Path
 from pipeline import versions
 from pipeline.config import CampaignConfig
 from pipeline.errors import PipelineError
+from pipeline.ingest_notes import IngestNote
 
 
 class CodeMismatch(PipelineError):
@@ -29,6 +31,7 @@ class TaskOutcome:
     seconds: float
     worker: str  # host:pid that ran it
     files: tuple[str, ...] = ()  # what it wrote, relative to OUT (where it is not a whole folder)
+    notes: tuple[IngestNote, ...] = ()  # the ingest's notes on the run's files (losses counted)
 
 
 def _worker() -> str:
@@ -63,14 +66,18 @@ def ingest_task(
     progress to this process's stderr, headed ``label`` (``[ingest i/n] run``; empty: silent)."""
     _check_code("ingest", expected_version)
 
+    notes: tuple[IngestNote, ...] = ()
+
     def work() -> str:
+        nonlocal notes
         from pipeline.ingest_stage import ingest_one_run
         from pipeline.progress import WithinItem
 
         outcome = ingest_one_run(run_dir, out, config, WithinItem(label) if label else None)
+        notes = outcome.notes
         return "; ".join(outcome.errors())
 
-    return _timed(work)
+    return dataclasses.replace(_timed(work), notes=notes)
 
 
 def features_task(

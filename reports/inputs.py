@@ -9,6 +9,8 @@ from typing import Any, Protocol
 import numpy as np
 import pandas as pd
 
+INGEST_NOTE_COLUMNS = ["file", "reader", "lost", "note"]
+
 
 @dataclass
 class ReportInputs:
@@ -103,6 +105,8 @@ class RunOverview:
     (``source_file``, ``bus``, ``arbitration_id``, ``is_extended``, ``frames``); ``families``: the
     run's feature families (see :class:`ReportInputs`). ``t0_ns``: the run start (ns, run clock);
     plots count seconds from it. ``notes``: what the reader should know (clocks without relation).
+    ``ingest_notes``: the readers' notes on the run's files (:data:`INGEST_NOTE_COLUMNS`; ``lost``
+    is the text of a counted loss, empty for a note that records none).
     Empty frames where the run has none.
     """
 
@@ -116,6 +120,7 @@ class RunOverview:
     families: pd.DataFrame
     t0_ns: int
     notes: list[str] = field(default_factory=list)
+    ingest_notes: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=INGEST_NOTE_COLUMNS))
 
 
 @dataclass(frozen=True)

@@ -149,6 +149,21 @@ def _clock_section(ov: RunOverview) -> str:
     return "\n".join(parts)
 
 
+def _ingest_notes_section(ov: RunOverview) -> str:
+    notes = ov.ingest_notes
+    if notes.empty:
+        return ""
+    lost = notes["lost"].astype(str).str.len() > 0
+    parts = ["<h3>Ingest notes</h3>"]
+    if lost.any():
+        files = notes.loc[lost, "file"].nunique()
+        parts.append(
+            note(f"Data lost at ingest in {count(files, 'file')}: the lost column counts it.", warn=True)
+        )
+    parts.append(scroll(frame_to_html(notes.reset_index(drop=True), "ingest-notes")))
+    return "\n".join(parts)
+
+
 def _families_section(ov: RunOverview) -> str:
     if ov.families.empty:
         return ""
@@ -339,6 +354,7 @@ def render_overview(ov: RunOverview) -> str:
     left out)."""
     parts = ["<h2>Overview</h2>", note(_summary_line(ov))]
     parts.extend(note(n, warn=True) for n in ov.notes)
+    parts.append(_ingest_notes_section(ov))
     parts.append("<h3>Streams</h3>")
     parts.append(_streams_section(ov))
     parts.append(_clock_section(ov))
