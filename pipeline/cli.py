@@ -98,6 +98,11 @@ def _log_options(parser: argparse.ArgumentParser) -> None:
 def _parallel_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strict", action="store_true", help=STRICT_HELP)
     parser.add_argument(
+        "--prune",
+        action="store_true",
+        help="remove from OUT the data of runs whose folder is gone from the log folder (default: kept)",
+    )
+    parser.add_argument(
         "--workers", type=int, help="worker processes on this machine (default: one per core; 1: serial)"
     )
     parser.add_argument(
@@ -325,6 +330,15 @@ def _print_summary(summary, what: str, out: Path, strict: bool = False) -> int:
         for recovered in summary.recovered:
             for note in recovered.losses:
                 print(f"    {recovered.run}: {note.loss_text()}")
+    if summary.pruned:
+        print(
+            f"  pruned ({len(summary.pruned)}), folder gone from the log folder: {', '.join(summary.pruned)}"
+        )
+    elif summary.gone:
+        print(
+            f"  source gone ({len(summary.gone)}): {', '.join(summary.gone)}: left out of the report, "
+            "their data stays in OUT until --prune"
+        )
     if summary.did_work:
         state = "did work"
     elif summary.quarantined:
@@ -353,7 +367,13 @@ def _run(args: argparse.Namespace) -> int:
     selection = Selection(stages=STAGES[: STAGES.index(args.until) + 1])
     with open_executor(args.workers, args.scheduler) as executor:
         summary = run_campaign(
-            args.logdir, args.out, args.config, executor=executor, selection=selection, progress=Progress()
+            args.logdir,
+            args.out,
+            args.config,
+            executor=executor,
+            selection=selection,
+            progress=Progress(),
+            prune=args.prune,
         )
     return _print_summary(summary, f"run of {args.logdir} into {args.out}", args.out, args.strict)
 
@@ -372,7 +392,13 @@ def _reprocess(args: argparse.Namespace) -> int:
         print(f"{len(selection.runs)} runs with logs modified since {args.since}")
     with open_executor(args.workers, args.scheduler) as executor:
         summary = run_campaign(
-            logdir, args.out, config, executor=executor, selection=selection, progress=Progress()
+            logdir,
+            args.out,
+            config,
+            executor=executor,
+            selection=selection,
+            progress=Progress(),
+            prune=args.prune,
         )
     return _print_summary(summary, f"reprocess of {args.out} (logs {logdir})", args.out, args.strict)
 

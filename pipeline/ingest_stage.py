@@ -15,7 +15,7 @@ from ingest.registry import SIDE_FILE_SUFFIXES
 from ingest.run import FileProgress, RunIngest, ingest_run_files
 from ingest.writer import publish_run, staging_folder
 from pipeline.config import CampaignConfig, load_config
-from pipeline.ingest_notes import IngestNote, notes_from_notices, write_notes_file
+from pipeline.stage_notes import StageNote, notes_from_notices, write_notes_file
 
 CONFIG_FILE = "campaign.toml"
 CONFIGURATION_ERROR = "configuration error: "  # how a stage's error text starts when campaign.toml is wrong
@@ -30,7 +30,7 @@ class RunOutcome:
     run_dir: Path = Path()
 
     @property
-    def notes(self) -> tuple[IngestNote, ...]:
+    def notes(self) -> tuple[StageNote, ...]:
         """The readers' notices on the run's files, the losses among them counted."""
         return notes_from_notices(self.ingest.notices, self.run_dir)
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from ingest.writer import file_sha256
 from pipeline.errors import OutFolderError
-from pipeline.ingest_notes import IngestNote, dump_notes, load_notes
+from pipeline.stage_notes import StageNote, dump_notes, load_notes
 
 MANIFEST_FILE = "manifest.sqlite"
 CAMPAIGN = "*"  # the run name of campaign-wide stages (report)
@@ -43,7 +43,7 @@ CREATE TABLE IF NOT EXISTS stages (
     started_at REAL NOT NULL,       -- Unix time, s
     ended_at REAL NOT NULL,
     duration_s REAL NOT NULL,
-    notes TEXT NOT NULL DEFAULT '[]', -- JSON: the ingest's notes on the run's files (ingest_notes)
+    notes TEXT NOT NULL DEFAULT '[]', -- JSON: the stage's notes (stage_notes)
     PRIMARY KEY (run, stage)
 )
 """
@@ -86,7 +86,7 @@ class StageRow:
     started_at: float
     ended_at: float
     duration_s: float
-    notes: tuple[IngestNote, ...] = ()
+    notes: tuple[StageNote, ...] = ()
 
 
 def text_hash(text: str | bytes) -> str:
@@ -233,7 +233,7 @@ class Manifest:
         started_at: float,
         ended_at: float,
         duration_s: float,
-        notes: Sequence[IngestNote] = (),
+        notes: Sequence[StageNote] = (),
     ) -> None:
         if status not in ("ok", "failed"):
             raise ValueError(f"status is ok or failed, got {status!r}")

@@ -28,7 +28,7 @@ import pyarrow.parquet as pq
 from ingest.calibration import CLOCK_STREAM, DERIVED_PREFIXES, ROLES_PREFIX
 from ingest.model import CAN_DECODING_DBC_STREAM, CAN_DECODING_UNMATCHED_STREAM, CAN_RAW_STREAM, TIME_COLUMN
 from pipeline.features_stage import FAMILIES_TABLE
-from pipeline.ingest_notes import IngestNote, read_notes_file
+from pipeline.stage_notes import StageNote, read_notes_file
 from reports.inputs import INGEST_NOTE_COLUMNS, ChannelPlot, ChannelSeries, Envelope, RunOverview, StreamPlot
 from reports.overview import families_text
 
@@ -465,7 +465,7 @@ def run_overview(out: Path, run: str, limit: int = MAX_PLOTTED_CHANNELS) -> RunO
     )
 
 
-def ingest_notes_frame(notes: Sequence[IngestNote]) -> pd.DataFrame:
+def ingest_notes_frame(notes: Sequence[StageNote]) -> pd.DataFrame:
     """The notes of a run's ingest as the overview's table (:data:`INGEST_NOTE_COLUMNS`), losses
     first."""
     rows = [

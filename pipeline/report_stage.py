@@ -103,18 +103,22 @@ class CampaignReport:
     notes: dict[str, str]
 
 
-def write_campaign_report(out: Path, run_pages_elsewhere: Sequence[str] = ()) -> CampaignReport:
+def write_campaign_report(
+    out: Path, run_pages_elsewhere: Sequence[str] = (), runs: Sequence[str] | None = None
+) -> CampaignReport:
     """The campaign part of ``OUT/reports/``: regressions, classifier and alignment tables, notes,
     ``index.html`` (with a line per ingested run), and the page of every run not in
     ``run_pages_elsewhere`` (runs without logs: their page says so). Each file is written to a
     temporary file and renamed. Works without any feature table (every table then empty).
+    ``runs``: the runs of the log folder; an ingested run not among them (its folder is gone) is left
+    out of every table and page (None: every ingested run).
 
     A task: it reads every run's features and their targets, and the footers of the ingested streams.
     """
     from reports import html, regressions
 
-    inputs = load_report_inputs(out)
-    ingested = ingested_runs(out)
+    ingested = [run for run in ingested_runs(out) if runs is None or run in runs]
+    inputs = load_report_inputs(out, None if runs is None else ingested)
     runs_summary = overview_summary(out, ingested)
     regs = regressions.regressions(inputs)
     summary, confusion = regressions.pressure_classifier(inputs)

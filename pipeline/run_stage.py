@@ -20,7 +20,6 @@ from pathlib import Path
 from pipeline import manifest as mf
 from pipeline.config import check_run_folders
 from pipeline.executors import SerialExecutor, slots
-from pipeline.ingest_notes import IngestNote, losses
 from pipeline.ingest_stage import (
     CONFIG_FILE,
     CONFIGURATION_ERROR,
@@ -30,10 +29,12 @@ from pipeline.ingest_stage import (
 )
 from pipeline.lock import out_lock
 from pipeline.progress import Progress, Silent
+from pipeline.report_stage import run_report_files
 from pipeline.stage_inputs import (
     LoadedCampaign,
     features_fingerprint,
     features_outputs,
+    gone_runs,
     has_ingested,
     ingest_fingerprint,
     load_campaign,
@@ -42,6 +43,7 @@ from pipeline.stage_inputs import (
     run_outputs,
     run_report_fingerprint,
 )
+from pipeline.stage_notes import StageNote, losses
 from pipeline.tasks import (
     TaskOutcome,
     campaign_report_task,
@@ -59,7 +61,7 @@ class StageResult:
     reason: str  # why it ran or was skipped
     error: str = ""
     seconds: float = 0.0
-    notes: tuple[IngestNote, ...] = ()  # an ingest's notes on the run's files
+    notes: tuple[StageNote, ...] = ()  # an ingest's notes on the run's files
 
 
 @dataclass(frozen=True)
@@ -67,7 +69,7 @@ class Recovered:
     """A run whose files were ingested with data lost (counted in ``losses``)."""
 
     run: str
-    losses: tuple[IngestNote, ...]
+    losses: tuple[StageNote, ...]
 
 
 @dataclass
@@ -79,6 +81,8 @@ class RunSummary:
     seconds: float = 0.0
     quarantined: list[mf.StageRow] = field(default_factory=list)
     recovered: list[Recovered] = field(default_factory=list)  # now or before: the manifest's state
+    gone: list[str] = field(default_factory=list)  # runs in OUT whose folder is not in the log folder
+    pruned: list[str] = field(default_factory=list)  # of those, the runs removed from OUT (--prune)
 
     @property
     def did_work(self) -> bool:
@@ -390,6 +394,22 @@ def recovered_runs(manifest: mf.Manifest, runs: list[str]) -> list[Recovered]:
     return found
 
 
+def remove_run_outputs(manifest: mf.Manifest, run: str, everything: bool) -> None:
+    """Remove the page and recording of a run whose folder is gone (and its manifest row), and with
+    ``everything`` also its ingested data and features and all its manifest rows."""
+    out = manifest.out
+    for name in run_report_files(run):
+        (out / name).unlink(missing_ok=True)
+    manifest.forget(run, "report")
+    if not everything:
+        return
+    folders = [out / "ingested" / f"run={run}", *(out / "features").glob(f"*/run={run}")]
+    for folder in folders:
+        shutil.rmtree(folder, ignore_errors=True)
+    for stage in ("ingest", "features"):
+        manifest.forget(run, stage)
+
+
 def clean_leftovers(out: Path) -> list[Path]:
     """Remove what an interrupted run left behind (staging folders, half-swapped folders, temporary
     files: all hidden, never read); call it only while holding the OUT lock."""
@@ -422,8 +442,13 @@ def run_campaign(
     executor: Executor | None = None,
     selection: Selection | None = None,
     progress: Progress | None = None,
+    prune: bool = False,
 ) -> RunSummary:
     """Bring ``out`` up to date with ``logdir``: ingest, features and report where needed.
+
+    A run of OUT whose folder is gone from ``logdir`` is left out of the campaign report, its page
+    and recording are removed; its ingested data and features stay (``summary.gone``, "source gone"
+    in ``tirepipe status``) until a call with ``prune`` removes them and its manifest rows.
 
     Holds the OUT lock (:mod:`pipeline.lock`) for its whole duration. Runs go in parallel on
     ``executor`` (default: in this process); the features of every run wait for the ingest of
@@ -455,6 +480,10 @@ def run_campaign(
         )
         summary.quarantined = _still_failed(manifest, runs, summary.stages)
         summary.recovered = recovered_runs(manifest, runs)
+        summary.gone = gone_runs(manifest, runs)
+        for run in summary.gone:
+            remove_run_outputs(manifest, run, everything=prune)
+        summary.pruned = list(summary.gone) if prune else []
     summary.seconds = time.perf_counter() - started
     return summary
 

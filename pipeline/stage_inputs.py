@@ -78,11 +78,14 @@ def features_config(campaign: LoadedCampaign, noise: str | None) -> str:
 
 
 def report_files(out: Path, logdir: Path, runs: list[str]) -> dict[str, Path]:
-    files = mf.tree_files(out / "features", "features/")
-    files.update(mf.tree_files(out / "ingested", "ingested/"))
+    """The inputs of the campaign report: the ingested data, features and truth of ``runs`` (those
+    of a run whose folder is gone are not its inputs: it is left out of the report)."""
+    files: dict[str, Path] = {}
     for run in runs:
+        files.update(run_outputs(out, run))
+        files.update(features_outputs(out, run))
         files.update(truth_files(logdir, run))
-    return files
+    return dict(sorted(files.items()))
 
 
 def truth_files(logdir: Path, run: str) -> dict[str, Path]:
@@ -145,3 +148,12 @@ def has_ingested(out: Path) -> bool:
     with features or without)."""
     ingested = out / "ingested"
     return ingested.is_dir() and any(p.is_dir() for p in ingested.glob("run=*"))
+
+
+def gone_runs(manifest: mf.Manifest, runs: list[str]) -> list[str]:
+    """The runs OUT holds (in the manifest or as an ingested folder) that the log folder no longer has."""
+    known = {row.run for row in manifest.status() if row.run != mf.CAMPAIGN}
+    ingested = manifest.out / "ingested"
+    if ingested.is_dir():
+        known |= {p.name.split("=", 1)[1] for p in ingested.glob("run=*") if p.is_dir()}
+    return sorted(known - set(runs))

@@ -8,17 +8,20 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline import manifest as mf
-from pipeline.ingest_notes import loss_summary
 from pipeline.ingest_stage import SOURCES_FILE, run_folders
 from pipeline.stage_inputs import (
     LoadedCampaign,
     features_fingerprint,
+    gone_runs,
     ingest_fingerprint,
     load_campaign,
     noise_run,
     report_fingerprint,
     run_report_fingerprint,
 )
+from pipeline.stage_notes import loss_summary
+
+SOURCE_GONE = "source gone (no such run folder in the log folder): left out of the report, kept until --prune"
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,8 @@ def status(out: Path, logdir: Path | None = None, config_path: Path | None = Non
             for stage, state in _run_states(manifest, campaign, run_dir, noise):
                 rows.append(StatusRow(run, stage, state))
                 any_stale = any_stale or (stage != "report" and state.startswith("stale"))
+        for run in gone_runs(manifest, runs):
+            rows.append(StatusRow(run, "ingest", SOURCE_GONE))
         row = manifest.row(mf.CAMPAIGN, "report")
         why = "earlier stages stale" if any_stale else None
         if why is None and row is not None:

@@ -18,7 +18,7 @@ from pathlib import Path
 from pipeline import versions
 from pipeline.config import CampaignConfig
 from pipeline.errors import PipelineError
-from pipeline.ingest_notes import IngestNote
+from pipeline.stage_notes import StageNote
 
 
 class CodeMismatch(PipelineError):
@@ -31,7 +31,7 @@ class TaskOutcome:
     seconds: float
     worker: str  # host:pid that ran it
     files: tuple[str, ...] = ()  # what it wrote, relative to OUT (where it is not a whole folder)
-    notes: tuple[IngestNote, ...] = ()  # the ingest's notes on the run's files (losses counted)
+    notes: tuple[StageNote, ...] = ()  # the ingest's notes on the run's files (losses counted)
 
 
 def _worker() -> str:
@@ -66,7 +66,7 @@ def ingest_task(
     progress to this process's stderr, headed ``label`` (``[ingest i/n] run``; empty: silent)."""
     _check_code("ingest", expected_version)
 
-    notes: tuple[IngestNote, ...] = ()
+    notes: tuple[StageNote, ...] = ()
 
     def work() -> str:
         nonlocal notes
@@ -117,12 +117,13 @@ def run_report_task(out: Path, run: str, expected_version: str | None = None) ->
 def campaign_report_task(
     out: Path, run_pages_elsewhere: tuple[str, ...], expected_version: str | None = None
 ) -> TaskOutcome:
-    """The campaign's regressions, tables and ``index.html``."""
+    """The campaign's regressions, tables and ``index.html``, over the runs of the log folder
+    (``run_pages_elsewhere``: each has its page from its own task)."""
     _check_code("report", expected_version)
 
     def work() -> tuple[str, ...]:
         from pipeline.report_stage import write_campaign_report
 
-        return write_campaign_report(out, run_pages_elsewhere).files
+        return write_campaign_report(out, run_pages_elsewhere, run_pages_elsewhere).files
 
     return _timed(work)

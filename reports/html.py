@@ -689,6 +689,26 @@ def _spectra(inputs: ReportInputs, run: str, signals_source: SignalSource | None
     return "\n".join(parts)
 
 
+def _saturation_notes(revs_run: pd.DataFrame) -> list[str]:
+    """One line per wheel whose in-tire accelerometer saturated (the ``saturated_<axis>`` columns of
+    the revolutions table, features.quality)."""
+    columns = [c for c in revs_run.columns if c.startswith("saturated_")]
+    if not columns:
+        return []
+    lines = []
+    for wheel, group in revs_run.groupby("wheel", sort=True):
+        counts = group[columns].eq(True).sum()
+        hit = ", ".join(f"{name.removeprefix('saturated_')} in {n}" for name, n in counts.items() if n)
+        if hit:
+            lines.append(
+                f"{wheel}: the in-tire accelerometer saturated (flat tops at its own range): {hit} of "
+                f"{len(group)} revolutions. The features that need the clipped part (radial peak "
+                "difference and edge peaks; lateral features) are left empty there; the revolutions "
+                "stay valid."
+            )
+    return lines
+
+
 def _quality_section(
     inputs: ReportInputs,
     run: str,
@@ -721,6 +741,7 @@ def _quality_section(
             counts = rejected.groupby(["wheel", "reject_reason"]).size().rename("revolutions").reset_index()
             parts.append("<h3>Rejected revolutions</h3>")
             parts.append(frame_to_html(counts, "rejected"))
+    parts.extend(_note(text, warn=True) for text in _saturation_notes(revs_run))
     if offsets_shown:
         return "\n".join(parts)
     parts.append("<h3>Clock offsets</h3>")
