@@ -330,6 +330,9 @@ def _print_summary(summary, what: str, out: Path, strict: bool = False) -> int:
         for recovered in summary.recovered:
             for note in recovered.losses:
                 print(f"    {recovered.run}: {note.loss_text()}")
+    noted = [(item.run, n) for item in summary.stages if item.stage != "ingest" for n in item.notes]
+    for run, stage_note in noted:
+        print(f"  note: {run}: {stage_note.text()}")
     if summary.pruned:
         print(
             f"  pruned ({len(summary.pruned)}), folder gone from the log folder: {', '.join(summary.pruned)}"

@@ -28,6 +28,7 @@ from ingest.writer import swap_in
 from pipeline.config import CampaignConfig, ConfigError, load_config
 from pipeline.errors import UsageError
 from pipeline.roles_io import IngestedRoles
+from pipeline.stage_notes import StageNote
 
 FAMILIES_TABLE = "families"
 TABLES = (*family_tables(), FAMILIES_TABLE)
@@ -44,6 +45,7 @@ class RunFeatures:
     summaries: list[tuple[fam.FamilyPlan, str]] = field(default_factory=list)  # what each family ran to
     families: list[fam.FamilyPlan] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    notes: list[StageNote] = field(default_factory=list)  # a reference it needed and did not have
 
     @property
     def skipped(self) -> list[fam.FamilyPlan]:
@@ -73,6 +75,20 @@ def noise_record(out: Path, config: CampaignConfig) -> str | None:
         if run.maneuver == "standstill" and (out / "ingested" / f"run={run.run_id}").is_dir():
             return run.run_id
     return None
+
+
+def missing_noise_reason(out: Path, config: CampaignConfig) -> str:
+    """Why the campaign has no standstill record to compute SNRs against (``""``: it has one, or
+    configures none)."""
+    standstill = [run.run_id for run in config.runs.values() if run.maneuver == "standstill"]
+    if not standstill or noise_record(out, config) is not None:
+        return ""
+    return f"the standstill run {standstill[0]} is not ingested"
+
+
+def noise_note(reason: str) -> StageNote:
+    """The note of a run whose SNRs have no reference (``reason``: why)."""
+    return StageNote("", "features", f"SNRs not computed (NaN): {reason}; recomputed once it is there")
 
 
 def family_context(
@@ -134,8 +150,12 @@ def features_for_run(
     config: CampaignConfig,
     noise_run: str | None,
     progress: Callable[[str, float], None] | None = None,
+    noise_missing: str = "",
 ) -> RunFeatures:
     """Run the families the roles of one ingested run allow and write their tables.
+
+    ``noise_missing``: why the campaign's standstill record (``noise_run`` None) is not there; the
+    run then gets a note that its SNRs have no reference.
 
     A family that raises :class:`features.family.RolesMissing` (its roles are there but unusable,
     e.g. not on one time base) fails the run with that message; the tables are written only when
@@ -144,6 +164,8 @@ def features_for_run(
     context = family_context(out, config, noise_run, progress)
     data = IngestedRoles.of(out, run_id)
     result = RunFeatures(run_id, families=fam.plan(data.roles(), FAMILIES))
+    if noise_missing and noise_run is None:
+        result.notes.append(noise_note(noise_missing))
     tables: dict[str, dict[str, pa.Table]] = {}
     for item in result.families:
         if item.missing:
@@ -175,11 +197,12 @@ def compute_features(out: Path) -> list[RunFeatures]:
         raise UsageError(f"{ingested} does not exist: run 'tirepipe ingest' first")
     config = load_config(out / "campaign.toml", required=False)
     noise_run = noise_record(out, config)
+    missing = missing_noise_reason(out, config)
     runs = sorted(p.name.split("=", 1)[1] for p in ingested.glob("run=*") if p.is_dir())
     results = []
     for run_id in runs:
         try:
-            results.append(features_for_run(out, run_id, config, noise_run))
+            results.append(features_for_run(out, run_id, config, noise_run, noise_missing=missing))
         except ConfigError:
             raise
         except Exception as exc:  # one run's failure must not stop the others; reported, exit 1

@@ -42,6 +42,7 @@ from pipeline.stage_inputs import (
     report_fingerprint,
     run_outputs,
     run_report_fingerprint,
+    usable_noise,
 )
 from pipeline.stage_notes import StageNote, losses
 from pipeline.tasks import (
@@ -254,10 +255,11 @@ class _Runner:
             self._skip(run, ("features",), "not selected")
             self.run_report(run)
             return
-        fingerprint = features_fingerprint(self.manifest, self.campaign, run, self.noise)
+        noise, missing = usable_noise(self.manifest, self.noise, run)
+        fingerprint = features_fingerprint(self.manifest, self.campaign, run, noise)
         why = self.manifest.needs(run, "features", fingerprint)
         label = "" if isinstance(self.progress, Silent) else f"[features {self.position[run]}] {run}"
-        args = (self.out, run, self.campaign.config, self.noise, label)
+        args = (self.out, run, self.campaign.config, noise, label, missing)
         if not self._decide(run, "features", fingerprint, why, features_task, *args):
             self.run_report(run)
 

@@ -157,3 +157,17 @@ def gone_runs(manifest: mf.Manifest, runs: list[str]) -> list[str]:
     if ingested.is_dir():
         known |= {p.name.split("=", 1)[1] for p in ingested.glob("run=*") if p.is_dir()}
     return sorted(known - set(runs))
+
+
+def usable_noise(manifest: mf.Manifest, noise: str | None, run: str) -> tuple[str | None, str]:
+    """The standstill run the SNRs of ``run`` are computed against (``noise``, from
+    :func:`noise_run`), or None and why it cannot be used: its ingest failed or has not run. The
+    features config hash differs between the two, so the runs are recomputed once it is ingested."""
+    if noise is None or noise == run:
+        return noise, ""
+    row = manifest.row(noise, "ingest")
+    if row is None:
+        return None, f"the standstill run {noise} is not ingested"
+    if row.status != "ok":
+        return None, f"the standstill run {noise} is quarantined (its ingest failed)"
+    return noise, ""

@@ -18,6 +18,7 @@ from pipeline.stage_inputs import (
     noise_run,
     report_fingerprint,
     run_report_fingerprint,
+    usable_noise,
 )
 from pipeline.stage_notes import loss_summary
 
@@ -86,7 +87,10 @@ def _run_states(
     run = run_dir.name
     checks = (
         ("ingest", lambda: ingest_fingerprint(manifest, campaign, run_dir)),
-        ("features", lambda: features_fingerprint(manifest, campaign, run, noise)),
+        (
+            "features",
+            lambda: features_fingerprint(manifest, campaign, run, usable_noise(manifest, noise, run)[0]),
+        ),
         ("report", lambda: run_report_fingerprint(manifest, campaign, run)),
     )
     states: list[tuple[str, str]] = []
@@ -106,8 +110,11 @@ def _state_of(row: mf.StageRow | None, why: str | None) -> str:
     if row is None:
         return f"stale ({why or 'never run'})"
     state = _state(row.status, row.error, why)
+    if why:
+        return state
     lost = loss_summary(row.notes)
-    return f"{state}; {lost}" if lost and not why else state
+    notes = [f"note: {n.text()}" for n in row.notes if not n.is_loss and row.stage != "ingest"]
+    return "; ".join([state, *([lost] if lost else []), *notes])
 
 
 def _state(status_: str, error: str, why: str | None) -> str:

@@ -86,20 +86,26 @@ def features_task(
     config: CampaignConfig,
     noise: str | None,
     label: str = "",
+    noise_missing: str = "",
     expected_version: str | None = None,
 ) -> TaskOutcome:
     """The features of one ingested run into ``OUT/features/<table>/run=<run>/``; a long one prints
-    its progress to this process's stderr, headed ``label`` (empty: silent)."""
+    its progress to this process's stderr, headed ``label`` (empty: silent). ``noise_missing``: why
+    the standstill record is not there (``noise`` None), a note of the outcome."""
     _check_code("features", expected_version)
+    notes: tuple[StageNote, ...] = ()
 
     def work() -> str:
+        nonlocal notes
         from pipeline.features_stage import features_for_run
         from pipeline.progress import WithinItem
 
         progress = WithinItem(label) if label else None
-        return "; ".join(features_for_run(out, run, config, noise, progress).errors)
+        result = features_for_run(out, run, config, noise, progress, noise_missing)
+        notes = tuple(result.notes)
+        return "; ".join(result.errors)
 
-    return _timed(work)
+    return dataclasses.replace(_timed(work), notes=notes)
 
 
 def run_report_task(out: Path, run: str, expected_version: str | None = None) -> TaskOutcome:
