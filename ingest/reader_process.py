@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import pickle
 import re
+import resource
 import signal
 import struct
 import subprocess
@@ -37,6 +38,9 @@ from ingest.model import CanDecoding, Notice, ReadContext
 _LENGTH = struct.Struct("<Q")  # byte length of the pickle that follows
 _CHILD_MAIN = "from ingest.reader_process import child_main; child_main()"
 _CRASH_LOG_ENV = "TIREPIPE_READER_CRASH_LOG"  # the fd of the file faulthandler writes to
+MEMORY_PER_FILE_BYTE = 64  # memory a reader may take per byte of its file
+MEMORY_FLOOR_BYTES = 4 << 30  # ... and at least this (the libraries, a DBC, decoded tables)
+MEMORY_SHARE = 0.5  # ... and at most this share of the machine's memory
 _FRAME = re.compile(r'\s+File "(?P<file>[^"]+)", line (?P<line>\d+) in (?P<function>\S+)')  # faulthandler's
 
 
@@ -100,11 +104,15 @@ def read_source(request: ReadRequest, ctx: ReadContext) -> ReadResult:
         rows = writer.commit()
     except Exception as exc:  # one bad file must not stop the others; a library's own error is reported
         writer.abort()
-        message = (
-            str(exc)
-            if isinstance(exc, IngestError)
-            else f"{request.path} ({reader.name} reader): unexpected {type(exc).__name__}: {exc}"
-        )
+        if isinstance(exc, IngestError):
+            message = str(exc)
+        elif isinstance(exc, MemoryError):
+            limit = memory_limit_bytes(request.path) / 2**30
+            message = (
+                f"{request.path} ({reader.name} reader): out of memory (limit {limit:.1f} GiB for this file)"
+            )
+        else:
+            message = f"{request.path} ({reader.name} reader): unexpected {type(exc).__name__}: {exc}"
         return ReadResult(notices=tuple(ctx.notices[first_notice:]), error=message)
     except BaseException:
         writer.abort()
@@ -155,6 +163,29 @@ def _read_exactly(fd: int, size: int) -> bytes:
     return b"".join(parts)
 
 
+def memory_limit_bytes(path: Path) -> int:
+    """The memory a reader may take for ``path``: :data:`MEMORY_PER_FILE_BYTE` times the file's size
+    (a bag folder: its files), at least :data:`MEMORY_FLOOR_BYTES`, at most
+    :data:`MEMORY_SHARE` of the machine's memory. A damaged size field that makes a library ask for
+    more fails the file with :class:`MemoryError` instead of waking the kernel's out-of-memory
+    killer, which could take the pipeline (or another process) with it."""
+    size = (
+        sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+        if path.is_dir()
+        else path.stat().st_size
+    )
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return int(min(max(MEMORY_FLOOR_BYTES, MEMORY_PER_FILE_BYTE * size), MEMORY_SHARE * total))
+
+
+def _limit_memory(limit: int) -> None:
+    """Set this process's soft limit of data memory (heap and private mappings) to ``limit`` bytes."""
+    _, hard = resource.getrlimit(resource.RLIMIT_DATA)
+    if hard != resource.RLIM_INFINITY:
+        limit = min(limit, hard)
+    resource.setrlimit(resource.RLIMIT_DATA, (limit, hard))
+
+
 def serve(requests_fd: int, replies_fd: int) -> None:
     """The child's loop: read each request, answer it, until the parent closes its end."""
     context: ReadContext | None = None
@@ -168,6 +199,7 @@ def serve(requests_fd: int, replies_fd: int) -> None:
         if context is None or key != context_key:  # the DBC decoders are kept for the run's next file
             context, context_key = ReadContext(request.dbc_paths, request.chunk_rows, request.options), key
         context.notices, context.can_decoding = [], []
+        _limit_memory(memory_limit_bytes(request.path))
         context.progress = (
             (lambda fraction: _send(replies_fd, ("progress", fraction))) if request.report_progress else None
         )

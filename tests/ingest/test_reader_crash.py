@@ -12,7 +12,7 @@ import pytest
 from real_files import REAL
 
 from ingest.errors import ReaderPluginError
-from ingest.reader_process import ReaderProcess, ReadRequest
+from ingest.reader_process import MEMORY_FLOOR_BYTES, ReaderProcess, ReadRequest, memory_limit_bytes
 from ingest.registry import READERS_ENV, reader_named
 from ingest.run import ingest_run_files
 
@@ -86,3 +86,22 @@ def test_an_unknown_plugin_reader_is_a_clear_error() -> None:
         reader_named("crash", "no_such_module:READER")
     with pytest.raises(ReaderPluginError, match=r"not an ingest\.model\.Reader"):
         reader_named("crash", "crash_reader:PREFIX")
+
+
+def test_a_size_field_asking_for_gigabytes_is_a_clean_error(tmp_path: Path) -> None:
+    """One flipped byte of a real CSS Electronics MF4 bus log makes asammdf ask numpy for 22 GiB
+    (without a limit the machine swaps until the kernel kills the process): the reader process's
+    memory limit turns it into one failed file, in seconds."""
+    source = REAL / "mf4_bus" / "css-api-examples" / "17BD1DB7" / "00000006" / "00000170.MF4"
+    data = bytearray(source.read_bytes())
+    data[8827] = 106
+    run = tmp_path / "run1"
+    run.mkdir()
+    (run / "bus.MF4").write_bytes(bytes(data))
+    staging = tmp_path / "staging"
+    staging.mkdir()
+    (result,) = ingest_run_files(run, "run1", staging).sources
+    assert result.status == "failed"
+    assert result.error.startswith(f"{run / 'bus.MF4'} (mdf reader): ")
+    assert "crashed" not in result.error
+    assert memory_limit_bytes(run / "bus.MF4") == MEMORY_FLOOR_BYTES
