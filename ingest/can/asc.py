@@ -18,12 +18,17 @@ and is flagged ``is_fd``. Times: the first ``Begin Triggerblock`` date, which ma
 start the line times count from (python-can writes the time of writing into ``date``), else the
 ``date`` line, read as local time like CANoe and python-can do, plus the line time (cumulated when
 the header says ``timestamps relative``) gives Unix ns; without a date, ns since the earliest frame.
+
+Losses, in frames: a frame line that does not parse (or that hides a second frame line after a
+damaged line break) is one frame lost, counted against the frames read; a file that ends inside its
+trigger block (``Begin Triggerblock`` without ``End TriggerBlock``) was cut off, and how many frames
+followed is unknown (``expected`` None). Damaged lines that are no frame lines only inform.
 """
 
 from __future__ import annotations
 
 import datetime as dt
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +36,7 @@ import numpy as np
 import pyarrow as pa
 
 from ingest.can.frames import (
+    Notify,
     Progress,
     Tokens,
     byte_run_length,
@@ -50,8 +56,7 @@ from ingest.can.frames import (
     tokenize,
 )
 from ingest.errors import CorruptRecord
-
-Notify = Callable[[str], None]
+from ingest.model import Loss
 
 _MONTHS = {
     "jan": 1, "feb": 2, "mar": 3, "mär": 3, "mrz": 3, "apr": 4, "may": 5, "mai": 5, "jun": 6,
@@ -290,12 +295,31 @@ def _canfd(tok: Tokens, lines: np.ndarray, hex_base: bool, out: _Lines) -> np.nd
 
 @dataclass
 class _State:
-    """Carried from block to block."""
+    """Carried from block to block.
+
+    Attributes:
+        clock_ns: line time of the last event, ns (cumulated for ``timestamps relative``).
+        frames: frames read.
+        bad_frames: file line numbers of frame lines that do not parse (each a frame lost).
+        bad_other: file line numbers of other lines that do not parse (no frame, e.g. a damaged header).
+        cut_line: file line number of the last line when it is cut short (no newline) and does not parse.
+        open_block: inside a trigger block (after ``Begin Triggerblock``, before its ``End TriggerBlock``);
+            None before the first ``Begin``.
+        last_line, last_stamp_ns: file line and line time (ns) of the last frame read.
+        joined, joined_frames: file line numbers of frame lines holding more than one frame (a
+            damaged line break), and the frames they hide.
+    """
 
     clock_ns: int = 0
     frames: int = 0
-    bad_lines: list[int] = field(default_factory=list)
-    truncated_last: bool = False
+    bad_frames: list[int] = field(default_factory=list)
+    bad_other: list[int] = field(default_factory=list)
+    cut_line: int | None = None
+    open_block: bool | None = None
+    last_line: int = 0
+    last_stamp_ns: int = 0
+    joined: list[int] = field(default_factory=list)
+    joined_frames: int = 0
 
 
 @dataclass
@@ -319,8 +343,72 @@ class _Parsed:
         return _Parsed(line[order], np.concatenate([p.stamp for p in parts])[order], cols, data)
 
 
+_FRAME_WORDS = (b"Rx", b"Tx", b"ErrorFrame", b"CANFD")
+
+
+def _holds_frame_word(tok: Tokens, lines: np.ndarray) -> np.ndarray:
+    """Whether each line has an ``Rx`` / ``Tx`` / ``ErrorFrame`` / ``CANFD`` token (a frame line)."""
+    owner, rank = expand_ranks(np.arange(len(lines)), np.zeros(len(lines)), tok.line_count[lines])
+    index, _ = tok.at(lines[owner], rank)
+    hit = np.zeros(len(index), dtype=bool)
+    for word in _FRAME_WORDS:
+        hit |= tok.equals(index, word)
+    return np.bincount(owner[hit], minlength=len(lines)) > 0
+
+
+def _one_byte_off(tok: Tokens, index: np.ndarray, word: bytes) -> np.ndarray:
+    """Whether each token has the length of ``word`` and differs from it in exactly one byte."""
+    off = sum((tok.char(index, j) != c).astype(np.int64) for j, c in enumerate(word))
+    return (tok.length[index] == len(word)) & (off == 1)
+
+
+def _direction_inside(tok: Tokens, index: np.ndarray) -> np.ndarray:
+    """Whether each token is, begins or ends with ``Rx`` / ``Tx`` (a direction run into a neighbour)."""
+    n = tok.length[index]
+    head = ((tok.char(index, 0) == ord("R")) | (tok.char(index, 0) == ord("T"))) & (
+        tok.char(index, 1) == ord("x")
+    )
+    end_r, end_x = tok.char(index, n - 2), tok.char(index, n - 1)
+    tail = ((end_r == ord("R")) | (end_r == ord("T"))) & (end_x == ord("x"))
+    return (n >= 2) & (head | tail)
+
+
+def _damaged_frame_lines(tok: Tokens, lines: np.ndarray) -> np.ndarray:
+    """Which timestamped lines that are no frame line of any kind are frame lines damaged past
+    recognition: a channel-like second token (starting with a digit, a single character, or one
+    byte off ``CANFD``; not a bus word like LIN's ``Li``) and a third to sixth token that is, begins
+    or ends with ``Rx`` / ``Tx`` (tokens split or run together), or a third token one byte off
+    ``ErrorFrame``."""
+    if not len(lines):
+        return np.zeros(0, dtype=bool)
+    second, _ = tok.at(lines, 1)
+    lead = tok.char(second, 0)
+    digit = (lead >= ord("0")) & (lead <= ord("9"))
+    channel = digit | (tok.length[second] == 1) | _one_byte_off(tok, second, b"CANFD")
+    direction = np.zeros(len(lines), dtype=bool)
+    for rank in range(2, 6):
+        index, present = tok.at(lines, rank)
+        direction |= present & _direction_inside(tok, index)
+    third, present = tok.at(lines, 2)
+    error = present & _one_byte_off(tok, third, b"ErrorFrame")
+    return channel & (direction | error)
+
+
+def _trigger_blocks(tok: Tokens, first: np.ndarray, keyword: np.ndarray, state: _State) -> None:
+    """Follow ``Begin Triggerblock`` / ``End TriggerBlock`` lines (``first``: each line's first token,
+    ``keyword``: the header-word lines) into ``state.open_block``."""
+    second, present = tok.at(np.arange(tok.n_lines), 1)
+    marks = keyword & present & tok.equals(second, b"triggerblock", ignore_case=True)
+    if not marks.any():
+        return
+    last = np.flatnonzero(marks)[-1:]
+    state.open_block = bool(tok.equals(first[last], b"begin", ignore_case=True)[0])
+
+
 def _generic(block: bytes, header: AscHeader, state: _State) -> tuple[_Parsed | None, np.ndarray, np.ndarray]:
-    """Token-based parse of whole lines: (frames, bad block lines, event line times)."""
+    """Token-based parse of whole lines: (frames, bad block lines, whether each bad line is a frame
+    line: one with an ``Rx`` / ``Tx`` / ``ErrorFrame`` / ``CANFD`` token, or a timestamped line
+    damaged past recognition, see :func:`_damaged_frame_lines`)."""
     tok = tokenize(block)
     all_lines = np.arange(tok.n_lines)
     has = tok.line_count > 0
@@ -338,8 +426,10 @@ def _generic(block: bytes, header: AscHeader, state: _State) -> tuple[_Parsed | 
             if word != b"//"
             else ((tok.char(first, 0) == ord("/")) & (tok.char(first, 1) == ord("/")))
         )
-    bad = [all_lines[has & ~event & ~keyword]]
+    untimed = all_lines[has & ~event & ~keyword]
+    bad = [untimed]
     second, _ = tok.at(all_lines, 1)
+    _trigger_blocks(tok, first, keyword, state)
     third, _ = tok.at(all_lines, 2)
     fourth, _ = tok.at(all_lines, 3)
     fifth, _ = tok.at(all_lines, 4)
@@ -349,14 +439,22 @@ def _generic(block: bytes, header: AscHeader, state: _State) -> tuple[_Parsed | 
     direction4 = tok.equals(fourth, b"Rx") | tok.equals(fourth, b"Tx")
     kind5 = tok.equals(fifth, b"d", True) | tok.equals(fifth, b"r", True)
     out = _Lines()
-    bad.append(_classic(tok, all_lines[channel_like & (direction4 | kind5)], header.hex_base, out))
-    bad.append(_errors(tok, all_lines[channel_like & tok.equals(third, b"ErrorFrame")], 1, out))
+    classic = channel_like & (direction4 | kind5)
+    error = channel_like & tok.equals(third, b"ErrorFrame")
     fd_error = canfd & tok.equals(fifth, b"ErrorFrame")
+    bad.append(_classic(tok, all_lines[classic], header.hex_base, out))
+    bad.append(_errors(tok, all_lines[error], 1, out))
     bad.append(_errors(tok, all_lines[fd_error], 2, out))
     bad.append(_canfd(tok, all_lines[canfd & ~fd_error], header.hex_base, out))
+    other = all_lines[event & ~(classic | error | canfd)]
+    damaged = other[_damaged_frame_lines(tok, other)]
+    bad.append(damaged)
     bad_lines = np.sort(np.concatenate(bad))
+    frame_like = np.isin(bad_lines, damaged)
+    if not frame_like.all():
+        frame_like[~frame_like] = _holds_frame_word(tok, bad_lines[~frame_like])
     if not out.line or not sum(len(x) for x in out.line):
-        return None, bad_lines, stamp
+        return None, bad_lines, frame_like
     line = np.concatenate(out.line)
     order = np.argsort(line, kind="stable")
     cols = {k: np.concatenate(v)[order] for k, v in out.columns.items()}
@@ -364,11 +462,14 @@ def _generic(block: bytes, header: AscHeader, state: _State) -> tuple[_Parsed | 
     byte_rank = np.concatenate([p[1] for p in out.payload])
     byte_value = np.concatenate([p[2] for p in out.payload])
     data = byte_value[np.lexsort((byte_rank, byte_line))]
-    return _Parsed(line[order], stamp[line[order]], cols, data), bad_lines, stamp
+    return _Parsed(line[order], stamp[line[order]], cols, data), bad_lines, frame_like
 
 
 _POW10 = 10 ** np.arange(19, dtype=np.int64)
 _WINDOW = 80
+_FIXED_MIN_LINE = 30  # bytes: no shorter line fits the fixed column layout
+_BLANK = np.zeros(256, dtype=bool)
+_BLANK[[9, 10, 13, 32]] = True
 
 
 def _fixed_group(
@@ -489,6 +590,23 @@ def _fixed_layout(raw: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> tupl
     return ok, _Parsed(taken, stamp[taken], cols, data)
 
 
+def _count_joined(
+    raw: np.ndarray, ends: np.ndarray, frame_lines: np.ndarray, first_line: int, state: _State
+) -> None:
+    """Count the frames hidden in frame lines that hold more than one ``Rx`` / ``Tx`` token (the line
+    break between two frame lines is damaged: the line gives at most one frame) into ``state``."""
+    x = np.flatnonzero(raw[2:] == ord("x")) + 2
+    if not len(x):
+        return
+    after = np.concatenate([raw, [10]])[x + 1]
+    word = ((raw[x - 1] == ord("R")) | (raw[x - 1] == ord("T"))) & _BLANK[raw[x - 2]] & _BLANK[after]
+    per_line = np.bincount(np.searchsorted(ends, x[word]), minlength=len(ends))
+    extra = np.maximum(per_line[frame_lines] - 1, 0)
+    if extra.any():
+        state.joined.extend(line_numbers(first_line, frame_lines[extra > 0]))
+        state.joined_frames += int(extra.sum())
+
+
 def _block_frames(block: bytes, first_line: int, header: AscHeader, state: _State) -> pa.Table | None:
     """The frames of one block of whole lines."""
     raw = np.frombuffer(block, dtype=np.uint8)
@@ -497,29 +615,39 @@ def _block_frames(block: bytes, first_line: int, header: AscHeader, state: _Stat
     starts = np.concatenate([[0], ends[:-1] + 1]).astype(np.int64)
     parts: list[_Parsed] = []
     rest_lines = np.arange(len(starts))
-    if header.hex_base and not header.relative and len(starts):
-        taken, fast = _fixed_layout(raw, starts, ends)
+    long = np.flatnonzero(ends - starts >= _FIXED_MIN_LINE)
+    if header.hex_base and not header.relative and len(long):
+        taken_long, fast = _fixed_layout(raw, starts[long], ends[long])
+        fast.line = long[fast.line]
         if len(fast.line):
             parts.append(fast)
+        taken = np.zeros(len(starts), dtype=bool)
+        taken[long[taken_long]] = True
         rest_lines = np.flatnonzero(~taken)
     bad_lines = np.zeros(0, dtype=np.int64)
+    frame_like = np.zeros(0, dtype=bool)
     if len(rest_lines):
         lengths = ends[rest_lines] - starts[rest_lines] + 1
         lengths[-1] = min(lengths[-1], len(raw) - starts[rest_lines[-1]])
         sub = gather_ranges(raw, starts[rest_lines], lengths).tobytes()
-        generic, bad, _ = _generic(sub, header, state)
+        generic, bad, frame_like = _generic(sub, header, state)
         bad_lines = rest_lines[bad]
         if generic is not None:
             generic.line = rest_lines[generic.line]
             parts.append(generic)
     last_open = len(block) and block[-1:] != b"\n"
     if last_open and len(bad_lines) and bad_lines[-1] == len(starts) - 1:
-        state.truncated_last = True
-    state.bad_lines.extend(line_numbers(first_line, bad_lines))
+        state.cut_line = first_line + int(bad_lines[-1])
+    state.bad_frames.extend(line_numbers(first_line, bad_lines[frame_like]))
+    state.bad_other.extend(line_numbers(first_line, bad_lines[~frame_like]))
+    frame_lines = np.concatenate([p.line for p in parts] + [bad_lines[frame_like]])
+    _count_joined(raw, ends, frame_lines, first_line, state)
     if not parts:
         return None
     merged = parts[0] if len(parts) == 1 else _Parsed.merge(parts)
     state.frames += len(merged.line)
+    state.last_line = first_line + int(merged.line[-1])
+    state.last_stamp_ns = int(merged.stamp[-1])
     cols = merged.cols
     return frames_table(
         time_ns=merged.stamp + np.int64(header.start_ns or 0),
@@ -545,9 +673,9 @@ def read_asc(
 ) -> Iterator[pa.Table]:
     """The frames of an ASC file as ``can_raw`` tables (one per block of lines), in line order.
 
-    Unparseable lines are skipped and listed through ``notify``;
-    :class:`~ingest.errors.CorruptRecord` when lines are damaged and none holds a frame. ``progress``
-    is told the bytes parsed of the file size after each block of ``block_bytes``.
+    Unparseable lines are skipped and listed through ``notify``, the frames lost counted (see the
+    module docstring); :class:`~ingest.errors.CorruptRecord` when lines are damaged and none holds a
+    frame. ``progress`` is told the bytes parsed of the file size after each block of ``block_bytes``.
     """
     header = read_asc_header(path)
     state = _State()
@@ -564,10 +692,45 @@ def read_asc(
         origin = first_time_ns(held)
         for table in held:
             yield shift_time(table, origin)
-    if state.bad_lines:
-        if state.frames == 0:
-            raise CorruptRecord(
-                path, reader, f"no line parses as a CAN frame; bad lines {describe_lines(state.bad_lines)}"
-            )
-        cut = " (the last line is cut short)" if state.truncated_last else ""
-        notify(f"skipped {len(state.bad_lines)} unparseable lines{cut}: {describe_lines(state.bad_lines)}")
+    _report(path, reader, state, notify)
+
+
+def _report(path: Path, reader: str, state: _State, notify: Notify) -> None:
+    """Tell ``notify`` what was lost: frame lines that do not parse (one frame each, counted) and a
+    file cut off inside its trigger block (how many frames followed is unknown); other damaged lines
+    only inform. :class:`~ingest.errors.CorruptRecord` when lines are damaged and none holds a frame."""
+    bad = sorted(state.bad_frames + state.bad_other)
+    if bad and state.frames == 0:
+        raise CorruptRecord(path, reader, f"no line parses as a CAN frame; bad lines {describe_lines(bad)}")
+    if state.frames == 0:
+        return
+    lost = "; ".join(
+        part
+        for part in (
+            _skipped(state.bad_frames, state.cut_line, ""),
+            f"{len(state.joined)} frame lines hold {state.joined_frames} more frames, unread (a line "
+            f"break is damaged): {describe_lines(state.joined)}"
+            if state.joined
+            else "",
+        )
+        if part
+    )
+    if state.open_block:
+        cut = (
+            f"the file ends inside a trigger block (no End TriggerBlock after its Begin Triggerblock): "
+            f"cut off after line {state.last_line}, the last frame read, at {state.last_stamp_ns / 1e9:.6f} s"
+        )
+        notify(cut + (f"; {lost}" if lost else ""), Loss("frames", state.frames, None))
+    elif lost:
+        missing = len(state.bad_frames) + state.joined_frames
+        notify(lost, Loss("frames", state.frames, state.frames + missing))
+    if state.bad_other:
+        notify(_skipped(state.bad_other, state.cut_line, " that hold no frame"))
+
+
+def _skipped(lines: list[int], cut_line: int | None, what: str) -> str:
+    """``"skipped 3 unparseable lines (the last line is cut short): 5, 9, 12"``; ``""`` without lines."""
+    if not lines:
+        return ""
+    cut = " (the last line is cut short)" if cut_line is not None and lines[-1] == cut_line else ""
+    return f"skipped {len(lines)} unparseable lines{what}{cut}: {describe_lines(lines)}"

@@ -19,6 +19,13 @@ in a notice, by type and length.
 Times: object timestamps are 10 µs (object flag 1) or 1 ns (flag 2) ticks since the header's start
 time. With a valid start time, ``time_ns`` is Unix epoch ns; without one (all-zero SYSTEMTIME) it is
 ns since the earliest frame of the file.
+
+Losses are counted in objects against the header's object count (:func:`object_loss`): a file cut
+short, a corrupt container or a broken object stream keeps the frames before the damage and reports
+``Loss("objects", read, announced)``, or ``announced`` None when the writer never completed the header.
+Sizes from the file are bounded before they are used: no object is read beyond the end of the file,
+whatever its size field says, and no container inflates beyond its declared uncompressed size, itself
+capped at deflate's 1032:1 of its compressed bytes.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ import pyarrow as pa
 from isal import isal_zlib as zlib  # ISA-L inflate: same API as zlib, about 10x faster
 
 from ingest.can.frames import (
+    Notify,
     Progress,
     dlc_to_length,
     first_time_ns,
@@ -43,6 +51,7 @@ from ingest.can.frames import (
     shift_time,
 )
 from ingest.errors import CorruptRecord, TruncatedFile, UnsupportedFile
+from ingest.model import Loss
 
 MAGIC = b"LOGG"
 OBJECT_MAGIC = b"LOBJ"
@@ -73,12 +82,19 @@ _MIN_BODY = {
 _MIN_BODY_BY_TYPE = np.zeros(max(FRAME_TYPES) + 1, dtype=np.int64)
 _MIN_BODY_BY_TYPE[list(_MIN_BODY)] = list(_MIN_BODY.values())
 
+#: Vector's restore-point container (vector_blf's UNKNOWN_115): an index binlog writes at the end of
+#: the object stream; not a logged object, so the header's object count leaves it out.
+RESTORE_POINTS = 115
+#: Highest object type number read as a type (vector_blf defines 1..131): an object of a higher type
+#: number, or of type 0, is a damaged object, not one of another bus.
+MAX_OBJECT_TYPE = 255
+
 _EXTENDED_FLAG = 0x80000000
 _ID_MASK = 0x1FFFFFFF
 _TIME_TEN_MICS = 1
 _BATCH_BYTES = 16 << 20
-
-Notify = Callable[[str], None]
+#: Most bytes deflate can inflate one compressed byte to (258-byte matches coded in 2 bits, RFC 1951).
+_DEFLATE_MAX_RATIO = 1032
 
 
 @dataclass(frozen=True)
@@ -90,12 +106,15 @@ class BlfHeader:
         file_size: file size recorded by the writer, bytes.
         object_count: objects the writer counted.
         start_ns: measurement start, Unix epoch ns (None when the header has no valid time).
+        uncompressed_size: the file's size with every log container inflated, as the writer counted
+            it: the header, then per container its 32 header bytes and its uncompressed bytes.
     """
 
     header_size: int
     file_size: int
     object_count: int
     start_ns: int | None
+    uncompressed_size: int = 0
 
 
 def systemtime_ns(fields: tuple[int, ...]) -> int | None:
@@ -121,7 +140,7 @@ def read_header(path: Path, reader: str, head: bytes) -> BlfHeader:
         raise CorruptRecord(path, reader, f"file signature is {values[0]!r}, not {MAGIC!r}", 0)
     if values[1] < FILE_HEADER.size:
         raise CorruptRecord(path, reader, f"file header size {values[1]} is below {FILE_HEADER.size}", 4)
-    return BlfHeader(values[1], values[10], values[12], systemtime_ns(values[14:22]))
+    return BlfHeader(values[1], values[10], values[12], systemtime_ns(values[14:22]), values[11])
 
 
 class _Fields:
@@ -181,17 +200,43 @@ class _Fields:
 
 @dataclass
 class _Stats:
-    """Running counts of one file's objects.
+    """Running counts of one file's objects, by object type where a Counter.
 
-    ``cut`` counts the data frames whose payload is shorter than their DLC / valid-length field says,
-    by (object type, bytes kept, bytes expected, whether the object ends before its valid length).
+    Attributes:
+        skipped: objects of other types than CAN frames, passed over (read, not ingested).
+        malformed: CAN frame objects too short for their type or of an unknown header version (lost).
+        outside: CAN frame objects outside any log container (not read: lost).
+        undefined: objects of type 0 or above :data:`MAX_OBJECT_TYPE` (damaged: lost).
+        cut: data frames whose payload is shorter than their DLC / valid-length field says, by
+            (object type, bytes kept, bytes expected, whether the object ends before its valid length).
+        frames: CAN frames read.
+        restore_points: restore-point containers (type 115), which no object count includes.
+        nested: log containers found inside the object stream (passed over whole; not objects).
+        read_bytes: file offset up to which the objects are read, bytes.
+        stream_bytes: the header's bytes plus, per log container read, its 32 header bytes and its
+            uncompressed bytes (what the header's ``uncompressed_size`` counts).
     """
 
     skipped: Counter[int] = field(default_factory=Counter)
     malformed: Counter[int] = field(default_factory=Counter)
+    outside: Counter[int] = field(default_factory=Counter)
+    undefined: Counter[int] = field(default_factory=Counter)
     cut: Counter[tuple[int, int, int, bool]] = field(default_factory=Counter)
     frames: int = 0
-    read_bytes: int = 0  # file offset up to which the objects are read, bytes
+    restore_points: int = 0
+    nested: int = 0
+    read_bytes: int = 0
+    stream_bytes: int = 0
+
+    @property
+    def objects_read(self) -> int:
+        """Logged objects read whole: the CAN frames and the objects of other types passed over."""
+        return self.frames + sum(self.skipped.values())
+
+    @property
+    def dropped(self) -> int:
+        """Objects found but lost one by one: malformed, outside a container or of no defined type."""
+        return sum(self.malformed.values()) + sum(self.outside.values()) + sum(self.undefined.values())
 
 
 def _successors(cand: np.ndarray, size: np.ndarray) -> np.ndarray:
@@ -397,7 +442,7 @@ def _frame_objects(
     kind = fields.u32(obj + 12).astype(np.int64)
     known = np.isin(kind, FRAME_TYPES)
     if not known.all():
-        stats.skipped.update(_counts(kind[~known]))
+        _count_other(kind[~known], stats)
         obj, header_size, version, body_len, kind = (
             a[known] for a in (obj, header_size, version, body_len, kind)
         )
@@ -406,6 +451,19 @@ def _frame_objects(
         return obj, header_size, body_len, kind
     stats.malformed.update(_counts(kind[~good]))
     return obj[good], header_size[good], body_len[good], kind[good]
+
+
+def _count_other(kind: np.ndarray, stats: _Stats) -> None:
+    """Count objects that are no CAN frames by type: restore points, log containers inside the object
+    stream (where a container's damaged size swallowed the next), defined BLF types (passed over)
+    and type numbers no BLF object has (damaged)."""
+    restore = kind == RESTORE_POINTS
+    nested = kind == LOG_CONTAINER
+    defined = (kind >= 1) & (kind <= MAX_OBJECT_TYPE) & ~restore & ~nested
+    stats.restore_points += int(np.count_nonzero(restore))
+    stats.nested += int(np.count_nonzero(nested))
+    stats.skipped.update(_counts(kind[defined]))
+    stats.undefined.update(_counts(kind[~defined & ~restore & ~nested]))
 
 
 def _counts(values: np.ndarray) -> Counter[int]:
@@ -494,8 +552,13 @@ class _Damage:
     unsupported: bool = False
 
 
-def _containers(path: Path, reader: str, header: BlfHeader, stats: _Stats) -> Iterator[bytes | _Damage]:
-    """The uncompressed bytes of each LOG_CONTAINER in file order; a :class:`_Damage` ends it."""
+def _containers(path: Path, header: BlfHeader, stats: _Stats, file_bytes: int) -> Iterator[bytes | _Damage]:
+    """The uncompressed bytes of each LOG_CONTAINER in file order; a :class:`_Damage` ends it.
+
+    No read is larger than what is left of the file (``file_bytes``, the size on disk), whatever an
+    object's size field says, and no container inflates beyond the size its header declares.
+    """
+    stats.stream_bytes = header.header_size
     with path.open("rb") as fh:
         fh.seek(header.header_size)
         pos = header.header_size
@@ -513,40 +576,73 @@ def _containers(path: Path, reader: str, header: BlfHeader, stats: _Stats) -> It
             if size < OBJECT_BASE.size:
                 yield _Damage(pos, f"object size {size} is below {OBJECT_BASE.size}", False)
                 return
-            body = fh.read(size - OBJECT_BASE.size)
+            left = file_bytes - pos - OBJECT_BASE.size
+            body = fh.read(min(size - OBJECT_BASE.size, max(left, 0)))
             truncated = len(body) < size - OBJECT_BASE.size
             stats.read_bytes = fh.tell()
             if kind == LOG_CONTAINER:
-                if len(body) < CONTAINER_HEADER.size:
-                    yield _Damage(pos, "file ends inside a log container header", True)
-                    return
-                method, _unc = CONTAINER_HEADER.unpack_from(body)
-                payload = body[CONTAINER_HEADER.size :]
-                if method == 0:
-                    yield payload
-                elif method == 2:
-                    inflate = zlib.decompressobj()
-                    try:
-                        data = inflate.decompress(payload)
-                    except zlib.error as exc:
-                        yield _Damage(pos, f"log container's zlib stream is corrupt ({exc})", False)
-                        return
+                data, damage = _container_bytes(body, pos, truncated)
+                stats.stream_bytes += OBJECT_BASE.size + CONTAINER_HEADER.size + len(data)
+                if data:
                     yield data
-                    if not truncated and not inflate.eof:
-                        yield _Damage(pos, "log container's zlib stream ends early", False)
-                        return
-                else:
-                    yield _Damage(
-                        pos, f"log container compression method {method} is not supported", False, True
-                    )
+                if damage is not None:
+                    yield damage
                     return
             else:
-                stats.skipped[kind] += 1
+                _count_top_level(kind, stats)
             if truncated:
-                yield _Damage(pos, f"file ends inside a {size}-byte object", True)
+                yield _Damage(pos, f"file ends inside a {size}-byte object ({left} bytes left)", True)
                 return
             fh.seek(size % 4, 1)
             pos += size + size % 4
+
+
+def _count_top_level(kind: int, stats: _Stats) -> None:
+    """Count an object found outside any log container: a frame object (not read there) or any other
+    (as :func:`_count_other`)."""
+    if kind in FRAME_TYPES:
+        stats.outside[kind] += 1
+    else:
+        _count_other(np.array([kind], dtype=np.int64), stats)
+
+
+def _container_bytes(body: bytes, pos: int, truncated: bool) -> tuple[bytes, _Damage | None]:
+    """The uncompressed bytes of the LOG_CONTAINER at file offset ``pos`` (``body``: its bytes after
+    the object header, ``truncated``: the file ends inside it) and what is wrong with it, if anything
+    (the bytes then are those before the damage)."""
+    if len(body) < CONTAINER_HEADER.size:
+        return b"", _Damage(pos, "file ends inside a log container header", True)
+    method, declared = CONTAINER_HEADER.unpack_from(body)
+    payload = body[CONTAINER_HEADER.size :]
+    if method == 0:
+        return payload, None
+    if method != 2:
+        return b"", _Damage(pos, f"log container compression method {method} is not supported", False, True)
+    return _inflate(payload, declared, pos, truncated)
+
+
+def _inflate(payload: bytes, declared: int, pos: int, truncated: bool) -> tuple[bytes, _Damage | None]:
+    """Inflate a container's zlib stream to at most the ``declared`` uncompressed bytes of its header
+    (itself at most deflate's 1032:1 of the compressed bytes: a larger declared size only caps the
+    output there). More output than that, or a corrupt stream, is damage and keeps nothing; a stream
+    that stops early is damage after the bytes it gave."""
+    bound = _DEFLATE_MAX_RATIO * len(payload)
+    limit = min(declared, bound) if declared else bound
+    inflate = zlib.decompressobj()
+    try:
+        data = inflate.decompress(payload, limit) if limit else b""
+        beyond = b"" if inflate.eof else inflate.decompress(inflate.unconsumed_tail, 1)
+    except zlib.error as exc:
+        return b"", _Damage(pos, f"log container's zlib stream is corrupt ({exc})", False)
+    if beyond:
+        return b"", _Damage(
+            pos,
+            f"log container's zlib stream inflates to more than the {limit} bytes its header allows",
+            False,
+        )
+    if not truncated and not inflate.eof:
+        return data, _Damage(pos, "log container's zlib stream ends early", False)
+    return data, None
 
 
 def _describe_types(counts: Counter[int]) -> str:
@@ -589,9 +685,10 @@ def read_blf(
     ``progress(bytes read, file size)`` is called after each batch of containers and at the end.
 
     Frames before a truncation or a corrupt container are yielded and ``notify`` is told what was
-    lost; :class:`~ingest.errors.TruncatedFile` / :class:`~ingest.errors.CorruptRecord` when no
-    frame precedes the damage. Skipped (non-frame) objects and frames with payloads cut short are
-    reported through ``notify``, counted.
+    lost, with the :class:`~ingest.model.Loss` in objects against the header's object count (see
+    :func:`object_loss`); :class:`~ingest.errors.TruncatedFile` / :class:`~ingest.errors.CorruptRecord`
+    when no frame precedes the damage. Skipped (non-frame) objects and frames with payloads cut short
+    are reported through ``notify``, counted.
     """
     with path.open("rb") as fh:
         head = fh.read(FILE_HEADER.size)
@@ -636,7 +733,7 @@ def read_blf(
 
     parts: list[bytes] = []
     size = 0
-    for item in _containers(path, reader, header, stats):
+    for item in _containers(path, header, stats, size_on_disk):
         if isinstance(item, _Damage):
             damage = item
             break
@@ -659,48 +756,133 @@ def read_blf(
         origin = first_time_ns(held)
         for table in held:
             yield shift_time(table, origin)
-    _report(path, reader, header, stats, damage, broken, len(pending), notify)
+    problem = _problem(damage, broken, len(pending))
+    if problem is not None and stats.frames == 0:
+        _raise(path, reader, problem)
+    _report(header, stats, problem, size_on_disk, notify)
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """Why the object stream ends early: the reason, its file offset (None when only the offset in the
+    uncompressed stream is known) and whether the file is cut short (else corrupt or unsupported)."""
+
+    reason: str
+    offset: int | None
+    truncated: bool
+    unsupported: bool = False
+
+
+def _problem(damage: _Damage | None, broken: int | None, leftover: int) -> _Problem | None:
+    """The damage that ended the reading, if any (``leftover``: bytes of an incomplete last object)."""
+    if damage is not None:
+        return _Problem(damage.reason, damage.offset, damage.truncated, damage.unsupported)
+    if broken is not None:
+        return _Problem(f"object stream broken at uncompressed offset {broken}", None, False)
+    if leftover:
+        return _Problem(f"the last object is incomplete ({leftover} bytes)", None, True)
+    return None
+
+
+def _raise(path: Path, reader: str, problem: _Problem) -> None:
+    """The error of a damaged file without a single frame before the damage."""
+    if problem.unsupported:
+        raise UnsupportedFile(path, reader, problem.reason, problem.offset)
+    error = TruncatedFile if problem.truncated else CorruptRecord
+    raise error(path, reader, f"{problem.reason}; no CAN frame before it", problem.offset)
+
+
+def object_loss(header: BlfHeader, stats: _Stats, damaged: bool, file_bytes: int) -> tuple[Loss | None, str]:
+    """The objects of the file lost, counted against its header, and the count in words.
+
+    The header's object count is what the writer counted at close: every logged object, CAN frames
+    and other types alike, not the log containers and not the restore-point containers (type 115)
+    binlog adds at the end (so it is compared with :attr:`_Stats.objects_read`). A writer that never
+    closed the file (killed) leaves the count it started with, 0 in python-can, with a file size below
+    the file's: then how many objects the file should hold is unknown (``expected`` None) and the file
+    counts as cut off. A count above what the header's uncompressed size can hold (16 bytes an object)
+    is no count; so is 0 in a closed file. Fewer objects than counted in an undamaged file whose
+    containers add up to the header's uncompressed size is a count that is off, not a loss: every byte
+    of the object stream is there.
+    """
+    kept = stats.objects_read
+    count = header.object_count
+    room = max(header.uncompressed_size, stats.stream_bytes) // OBJECT_BASE.size
+    if count == 0 and header.file_size < file_bytes:
+        return Loss("objects", kept, None), (
+            f"the header was never completed (it counts 0 objects in {header.file_size} bytes, the file "
+            f"has {file_bytes}): its writer did not close the file, which may be cut off"
+        )
+    if count == 0 or count > room:
+        what = "no objects" if count == 0 else f"{count} objects, more than its sizes leave room for ({room})"
+        if damaged:
+            return Loss("objects", kept, None), f"the header counts {what}"
+        lost = stats.dropped
+        return (Loss("objects", kept, kept + lost) if lost else None), f"the header counts {what}"
+    if kept < count:
+        whole = not damaged and stats.stream_bytes == header.uncompressed_size
+        if whole and not stats.dropped:
+            return None, (
+                f"the header counts {count} objects, the file's {kept} fill the {header.uncompressed_size} "
+                "bytes it announces: the count is off, no object is missing"
+            )
+        return Loss("objects", kept, count), f"the header counts {count} objects, {kept} read"
+    if kept == count:
+        return None, f"all {count} objects the header counts were read"
+    if damaged:
+        return Loss("objects", kept, None), f"the header counts {count} objects, fewer than the {kept} read"
+    return None, f"the file holds {kept} objects, more than the {count} its header counts"
 
 
 def _report(
-    path: Path,
-    reader: str,
-    header: BlfHeader,
-    stats: _Stats,
-    damage: _Damage | None,
-    broken: int | None,
-    leftover: int,
-    notify: Notify,
+    header: BlfHeader, stats: _Stats, problem: _Problem | None, file_bytes: int, notify: Notify
 ) -> None:
-    """Raise for a damaged file without frames; otherwise tell ``notify`` what was lost or skipped."""
-    problem = None
-    if damage is not None and damage.unsupported and stats.frames == 0:
-        raise UnsupportedFile(path, reader, damage.reason, damage.offset)
-    if damage is not None:
-        problem = (damage.reason, damage.offset, damage.truncated)
-    elif broken is not None:
-        problem = (f"object stream broken at uncompressed offset {broken}", None, False)
-    elif leftover:
-        problem = (f"the last object is incomplete ({leftover} bytes)", None, True)
+    """Tell ``notify`` what was lost (one :class:`~ingest.model.Loss` for the file) or skipped."""
+    loss, counted = object_loss(header, stats, problem is not None, file_bytes)
+    # objects dropped one by one carry the loss in their own notice when they are all of it
+    on_dropped = problem is None and loss is not None and loss.lost == stats.dropped
     if problem is not None:
-        reason, offset, truncated = problem
-        if stats.frames == 0:
-            error = TruncatedFile if truncated else CorruptRecord
-            raise error(path, reader, f"{reason}; no CAN frame before it", offset)
-        where = f" at byte {offset}" if offset is not None else ""
+        where = f" at byte {problem.offset}" if problem.offset is not None else ""
         notify(
-            f"{reason}{where}: kept the {stats.frames} frames before it, the rest of the file is lost "
-            f"(header counts {header.object_count} objects, file size {header.file_size} bytes)"
+            f"{problem.reason}{where}: kept the {stats.frames} frames before it, the rest of the file "
+            f"is lost; {counted}",
+            loss,
+        )
+    elif loss is not None and not on_dropped:
+        missing = "" if loss.lost is None else f": {loss.lost} objects are missing"
+        notify(f"{counted}{missing} (kept {stats.frames} CAN frames)", loss)
+    elif loss is None and header.object_count and stats.objects_read != header.object_count:
+        notify(counted)
+    if stats.nested:
+        notify(
+            f"passed over {stats.nested} log containers found inside the object stream (a container's "
+            "size field is damaged: the objects in them are not read)"
         )
     if stats.skipped:
         notify(
             f"skipped {sum(stats.skipped.values())} objects that are not CAN frames "
             f"({_describe_types(stats.skipped)})"
         )
+    dropped = loss if on_dropped else None
     if stats.malformed:
         notify(
             f"skipped {sum(stats.malformed.values())} CAN objects too short for their type or with an "
-            f"unknown header version ({_describe_types(stats.malformed)})"
+            f"unknown header version ({_describe_types(stats.malformed)})",
+            dropped,
+        )
+        dropped = None
+    if stats.outside:
+        notify(
+            f"skipped {sum(stats.outside.values())} CAN frame objects outside any log container, "
+            f"not read ({_describe_types(stats.outside)})",
+            dropped,
+        )
+        dropped = None
+    if stats.undefined:
+        notify(
+            f"skipped {sum(stats.undefined.values())} damaged objects of no BLF object type "
+            f"({_describe_types(stats.undefined)})",
+            dropped,
         )
     if stats.cut:
         notify(_describe_cut(stats.cut, stats.frames))

@@ -13,6 +13,7 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import pyarrow as pa
@@ -25,6 +26,7 @@ from ingest.model import (
     TIME_RELATIVE,
     TIME_UNIX,
     UNIT_KEY,
+    Loss,
 )
 
 #: Payload length in bytes of each CAN FD DLC code 0..15.
@@ -34,6 +36,13 @@ _WIDTH_PAD = 64  # zero bytes appended to a text block so that fixed-width gathe
 
 #: ``progress(done, total)``: how far a parser is in its file (``ingest.model.ReadContext.report_progress``).
 Progress = Callable[[float, float], None]
+
+
+class Notify(Protocol):
+    """How a parser tells the reader about its file: ``notify(message)`` informs, ``notify(message, loss)``
+    says what of the file it could not read, counted (``ingest.model.Notice.loss``)."""
+
+    def __call__(self, message: str, loss: Loss | None = None) -> None: ...
 
 
 def _schema(time_reference: bytes) -> pa.Schema:

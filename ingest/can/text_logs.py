@@ -20,10 +20,17 @@ CAN-frame CSV, recognised by their header line:
 - PEAK-Converter (``$STARTTIME=...`` then ``Number Time (ms) Bus Direction Type ID (hex) Reserved
   Length D0 ...``): parsed as TRC 2.1 rows;
 - python-can ``CSVWriter`` (``timestamp,arbitration_id,extended,remote,error,dlc,data``, base64 data).
+
+Losses: every line of the body is a record, so the records of the lines that do not parse are lost
+(candump: the ``id#data`` tokens of the line, so that two lines run into one count two; CSV: the
+line's separators over the header's), in frames, or for TRC in records (status and event lines are
+numbered records too) counted by the message numbers where they run on (a line turned into a
+comment, two records run into one line that parses).
 """
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -35,6 +42,7 @@ import pandas as pd
 import pyarrow as pa
 
 from ingest.can.frames import (
+    Notify,
     Progress,
     Tokens,
     byte_run_length,
@@ -56,8 +64,7 @@ from ingest.can.frames import (
     tokenize,
 )
 from ingest.errors import CorruptRecord, UnsupportedFile
-
-Notify = Callable[[str], None]
+from ingest.model import Loss
 
 _OLE_EPOCH_DAYS = Decimal(25569)  # 1899-12-30 -> 1970-01-01
 _NS_PER_DAY = Decimal(86_400_000_000_000)
@@ -65,7 +72,14 @@ _NS_PER_DAY = Decimal(86_400_000_000_000)
 
 @dataclass
 class Frames:
-    """Frame columns of one block in line order (``data`` = concatenated payloads)."""
+    """Frame columns of one block in line order (``data`` = concatenated payloads).
+
+    ``other_records``: lines of the block that are records of the log but no frames (TRC status and
+    event lines); ``bad_records``: the records the block's unparseable lines hold where the format
+    tells (a damaged line break runs two into one line, splits one into two), None for one per line;
+    ``numbered``: the record numbers the lines read carry (TRC), those lines and the lines read
+    whose number does not parse (block line indices), or None.
+    """
 
     line: np.ndarray
     time_ns: np.ndarray
@@ -78,6 +92,9 @@ class Frames:
     dlc: np.ndarray
     data_length: np.ndarray
     data: np.ndarray
+    other_records: int = 0
+    bad_records: int | None = None
+    numbered: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def table(self, origin_ns: int, absolute: bool) -> pa.Table:
         """The ``can_raw`` table, ``origin_ns`` added to the times."""
@@ -100,9 +117,99 @@ BlockParser = Callable[[Tokens], tuple[Frames, np.ndarray]]
 
 
 @dataclass
+class _Gap:
+    """Record numbers missing between two records read (at file lines ``before`` and ``after``);
+    ``confirmed`` when the numbers on both sides run on by one, so that it is no damaged number."""
+
+    before: int
+    after: int
+    size: int
+    confirmed: bool
+
+
+@dataclass
+class _Numbering:
+    """The record numbers of a log (TRC's message numbers, from 0 or 1 up by one), read for gaps.
+
+    Fed block by block with the numbers of the records read; the last three are kept to judge the
+    steps across block boundaries (``pending``: the first step of ``tail`` not yet judged). Numbers
+    that do not increase throughout make the numbering unusable (``ok`` False).
+    """
+
+    ok: bool = True
+    first: tuple[int, int] | None = None  # (number, file line) of the first numbered record read
+    last_line: int = 0
+    tail: tuple[np.ndarray, np.ndarray] = field(
+        default_factory=lambda: (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    )
+    pending: int = 0
+    gaps: list[_Gap] = field(default_factory=list)
+    unnumbered: list[int] = field(default_factory=list)  # file lines of records read without a number
+
+    def add(self, numbers: np.ndarray, lines: np.ndarray, unnumbered: np.ndarray) -> None:
+        """The numbers of the next records read, their file line numbers and the file line numbers
+        of the records read whose number is damaged (they fill a gap as a numbered record would)."""
+        self.unnumbered.extend(unnumbered.tolist())
+        if not self.ok or not len(numbers):
+            return
+        n = np.concatenate([self.tail[0], numbers])
+        at = np.concatenate([self.tail[1], lines])
+        step = np.diff(n)
+        if (step <= 0).any():
+            self.ok = False
+            return
+        if self.first is None:
+            self.first = (int(n[0]), int(at[0]))
+        self.last_line = int(at[-1])
+        last_pair = len(n) - 2
+        self._judge(np.arange(self.pending, max(last_pair, 0)), step, at)
+        keep = min(3, len(n))
+        self.pending = max(self.pending, last_pair) - (len(n) - keep)
+        self.tail = (n[-keep:], at[-keep:])
+
+    def _judge(self, pairs: np.ndarray, step: np.ndarray, at: np.ndarray) -> None:
+        """Record the gaps among the steps ``pairs`` (each with a known step after it)."""
+        wide = pairs[step[pairs] > 1]
+        for k in wide.tolist():
+            confirmed = k >= 1 and step[k - 1] == 1 and k + 1 < len(step) and step[k + 1] == 1
+            self.gaps.append(_Gap(int(at[k]), int(at[k + 1]), int(step[k] - 1), bool(confirmed)))
+
+    def lost(self, bad: list[int]) -> int | None:
+        """Records lost, given the file lines that do not parse: a confirmed gap loses its size less
+        the records read in it without a number; an unconfirmed gap, the stretch between two steps
+        of one and what precedes the first record lose their unparseable lines (before the first
+        record at most as many as its number leaves room for), what follows the last record all of
+        them; between records numbered one apart an unparseable line is no record. None when the
+        numbering cannot be used. Judges the last step first (call it once, after the last block)."""
+        if not self.ok or self.first is None:
+            return None
+        n, at = self.tail
+        if self.pending < len(n) - 1:
+            self._judge(np.array([len(n) - 2]), np.diff(n), at)
+            self.pending = len(n) - 1
+        lines = np.asarray(bad, dtype=np.int64)
+        read = np.asarray(self.unnumbered, dtype=np.int64)
+        first_number, first_line = self.first
+        total = min(int((lines < first_line).sum()), first_number) + int((lines > self.last_line).sum())
+        for gap in self.gaps:
+            if gap.confirmed:
+                filled = int(((read > gap.before) & (read < gap.after)).sum())
+                total += max(gap.size - filled, 0)
+            else:
+                total += int(((lines > gap.before) & (lines < gap.after)).sum())
+        return total
+
+
+@dataclass
 class _Run:
+    """Counts of one file: frames and other records read, file line numbers of lines that do not
+    parse, the records those lines hold, and the record numbering."""
+
     frames: int = 0
+    other_records: int = 0
     bad: list[int] = field(default_factory=list)
+    bad_records: int = 0
+    numbering: _Numbering = field(default_factory=_Numbering)
 
 
 def _drive(
@@ -114,10 +221,15 @@ def _drive(
     separators: bytes = b"",
     first_data_line: int = 1,
     progress: Progress | None = None,
+    unit: str = "frames",
 ) -> Iterator[pa.Table]:
     """Parse the file block by block; times are Unix when ``origin_ns`` is given, else relative.
 
-    ``progress`` is told the bytes parsed of the file size after each block (8 MiB).
+    The lines from ``first_data_line`` on are the records of the log (frames, for TRC also status
+    and event lines), so what does not parse is records lost: ``notify`` gets the
+    :class:`~ingest.model.Loss` in ``unit`` (``"frames"``, or ``"records"`` where the log has records
+    other than frames), kept = records read, expected = those plus the records lost (see
+    :func:`_report`). ``progress`` is told the bytes parsed of the file size after each block (8 MiB).
     """
     run = _Run()
     held: list[pa.Table] = []
@@ -128,6 +240,11 @@ def _drive(
             tok = _drop_lines(tok, skip)
         frames, bad = parse(tok)
         run.bad.extend(line_numbers(first_line, bad))
+        run.other_records += frames.other_records
+        run.bad_records += len(bad) if frames.bad_records is None else frames.bad_records
+        if frames.numbered is not None:
+            numbers, lines, unnumbered = frames.numbered
+            run.numbering.add(numbers, lines + first_line, unnumbered + first_line)
         if not len(frames.line):
             continue
         run.frames += len(frames.line)
@@ -140,12 +257,29 @@ def _drive(
         origin = first_time_ns(held)
         for table in held:
             yield shift_time(table, origin)
+    _report(path, reader, run, notify, unit)
+
+
+def _report(path: Path, reader: str, run: _Run, notify: Notify, unit: str) -> None:
+    """Tell ``notify`` the records lost: those the unparseable lines hold or, where the log numbers its
+    records (TRC), those the numbering misses (a line turned into a comment, two lines run into one
+    that parses); :class:`~ingest.errors.CorruptRecord` when lines are damaged and none is a frame."""
+    if run.bad and run.frames == 0:
+        raise CorruptRecord(
+            path, reader, f"no line parses as a CAN frame; bad lines {describe_lines(run.bad)}"
+        )
+    by_numbers = run.numbering.lost(run.bad)
+    lost = run.bad_records if by_numbers is None else by_numbers
+    if not run.bad and not lost:
+        return
+    parts = []
     if run.bad:
-        if run.frames == 0:
-            raise CorruptRecord(
-                path, reader, f"no line parses as a CAN frame; bad lines {describe_lines(run.bad)}"
-            )
-        notify(f"skipped {len(run.bad)} unparseable lines: {describe_lines(run.bad)}")
+        parts.append(f"skipped {len(run.bad)} unparseable lines: {describe_lines(run.bad)}")
+    if lost != len(run.bad):
+        how = "by the record numbers" if by_numbers is not None else "by their content"
+        parts.insert(0, f"{lost} {unit} lost, counted {how}")
+    kept = run.frames + run.other_records
+    notify("; ".join(parts), Loss(unit, kept, kept + lost) if lost else None)
 
 
 def _drop_lines(tok: Tokens, count: int) -> Tokens:
@@ -189,6 +323,7 @@ class TrcLayout:
         version: ``"1.1"`` ... (``"1.0"`` when the file has no version line).
         start_ns: ``$STARTTIME`` as Unix ns, None when absent.
         offset, type_, bus, ident, dlc, length, data: ranks of the columns.
+        number: rank of the message number (1.x: ``61)``, 2.x: the ``N`` column).
     """
 
     version: str
@@ -200,6 +335,7 @@ class TrcLayout:
     dlc: int
     length: int
     data: int
+    number: int = -1
 
 
 _V1_LAYOUTS = {  # version: (offset, type, bus, id, dlc, data)
@@ -235,6 +371,7 @@ def columns_layout(columns: list[str], version: str, start_ns: int | None) -> Tr
         rank.get("L", -1),
         rank.get("l", -1),
         rank.get("D", len(columns) - 1),
+        rank.get("N", -1),
     )
 
 
@@ -266,7 +403,7 @@ def read_trc_layout(path: Path, reader: str, limit: int = 1 << 16) -> TrcLayout:
     if version not in _V1_LAYOUTS:
         raise UnsupportedFile(path, reader, f"TRC file version {version!r}")
     offset, type_, bus, ident, dlc, data = _V1_LAYOUTS[version]
-    return TrcLayout(version, start_ns, offset, type_, bus, ident, dlc, -1, data)
+    return TrcLayout(version, start_ns, offset, type_, bus, ident, dlc, -1, data, 0)
 
 
 def _trc_parser(layout: TrcLayout) -> BlockParser:
@@ -320,8 +457,10 @@ def _trc_parser(layout: TrcLayout) -> BlockParser:
         frame_ok = frame & stamp_ok & id_ok & bus_ok & size_ok & (run >= n_bytes)
         error_ok = error & stamp_ok & bus_ok
         keep = frame_ok | error_ok
-        bad = lines[~keep & ~(known_other & stamp_ok)]
+        other = known_other & stamp_ok & ~keep
+        bad = lines[~keep & ~other]
         good = lines[keep]
+        numbered = _record_numbers(tok, lines[keep | other], layout.number, not v2)
         n_good = np.where(error[keep], 0, n_bytes[keep])
         ext = tok.length[ident_index[keep]] > 4
         return (
@@ -337,6 +476,8 @@ def _trc_parser(layout: TrcLayout) -> BlockParser:
                 dlc=np.where(error[keep], 0, dlc[keep]),
                 data_length=n_good,
                 data=_bytes_at(tok, good, np.full(len(good), layout.data), n_good),
+                other_records=int(np.count_nonzero(other)),
+                numbered=numbered,
             ),
             bad,
         )
@@ -344,12 +485,29 @@ def _trc_parser(layout: TrcLayout) -> BlockParser:
     return parse
 
 
+def _record_numbers(
+    tok: Tokens, lines: np.ndarray, rank: int, parenthesis: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The message numbers of TRC record ``lines`` (token ``rank``, ``61)`` in 1.x) that parse, their
+    lines and the lines whose number does not parse; None without a number column."""
+    if rank < 0:
+        return None
+    index, present = tok.at(lines, rank)
+    digits = tok.length[index] - (1 if parenthesis else 0)
+    number, ok = parse_fixed_point(tok, index, 0, 0, digits, allow_point=False)
+    ok &= present
+    if parenthesis:
+        ok &= tok.char(index, digits) == ord(")")
+    return number[ok], lines[ok], lines[~ok]
+
+
 def read_trc(
     path: Path, notify: Notify, reader: str = "trc", progress: Progress | None = None
 ) -> Iterator[pa.Table]:
     """The frames of a PEAK TRC file as ``can_raw`` tables, in line order (``progress``: bytes parsed)."""
     layout = read_trc_layout(path, reader)
-    yield from _drive(path, notify, reader, _trc_parser(layout), layout.start_ns, progress=progress)
+    parser = _trc_parser(layout)
+    yield from _drive(path, notify, reader, parser, layout.start_ns, progress=progress, unit="records")
 
 
 # --- candump -----------------------------------------------------------------------------------
@@ -444,9 +602,46 @@ def _candump_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
             dlc=dlc[ok],
             data_length=n_bytes[ok],
             data=data,
+            bad_records=_candump_records(tok, lines[~ok]),
         ),
         lines[~ok],
     )
+
+
+def _line_spans(tok: Tokens, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Byte offsets in ``tok.buf`` of the first and past the last token of each (non-empty) line."""
+    first = tok.line_first[lines]
+    last = first + tok.line_count[lines] - 1
+    return tok.start[first], tok.start[last] + tok.length[last]
+
+
+def _candump_records(tok: Tokens, lines: np.ndarray) -> int:
+    """The frames unparseable candump lines hold: per line its ``id#data`` tokens (a ``#`` in a token
+    not opening with ``(``), at least one when the line opens like a record (``(`` and a digit), so
+    that two lines run into one count two and the tail of a split line none."""
+    if not len(lines):
+        return 0
+    owner, rank = expand_ranks(np.arange(len(lines)), np.zeros(len(lines)), tok.line_count[lines])
+    index, _ = tok.at(lines[owner], rank)
+    _, has_hash = split_tokens(tok, index, ord("#"))
+    frame_token = has_hash & (tok.char(index, 0) != ord("("))
+    frames = np.bincount(owner[frame_token], minlength=len(lines))
+    start, _ = tok.at(lines, 0)
+    opens = (
+        (tok.char(start, 0) == ord("(")) & (tok.char(start, 1) >= ord("0")) & (tok.char(start, 1) <= ord("9"))
+    )
+    return int(np.maximum(frames, opens).sum())
+
+
+def _separated_records(tok: Tokens, lines: np.ndarray, separator: int, per_record: int) -> int:
+    """The rows unparseable CSV lines hold: their ``separator`` bytes over the ``per_record`` of the
+    header line, at least one a line (two rows run into one count two)."""
+    if not len(lines):
+        return 0
+    hits = np.flatnonzero(tok.buf == separator)
+    start, end = _line_spans(tok, lines)
+    count = np.searchsorted(hits, end) - np.searchsorted(hits, start)
+    return int(np.maximum(np.rint(count / max(per_record, 1)), 1).sum())
 
 
 def parse_decimal_slice(
@@ -508,7 +703,7 @@ def _truthy(tok: Tokens, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return yes, yes | no
 
 
-def _css_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
+def _css_block(tok: Tokens, per_record: int = CSS_HEADER.count(";")) -> tuple[Frames, np.ndarray]:
     lines = np.arange(tok.n_lines)
     lines = lines[tok.line_count > 0]
     stamp, ok = parse_fixed_point(tok, tok.at(lines, 0)[0], 9)
@@ -539,12 +734,15 @@ def _css_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
             dlc=dlc[ok],
             data_length=length[ok],
             data=data,
+            bad_records=_separated_records(tok, lines[~ok], ord(";"), per_record),
         ),
         lines[~ok],
     )
 
 
-def _savvycan_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
+def _savvycan_block(tok: Tokens, per_record: int) -> tuple[Frames, np.ndarray]:
+    """SavvyCAN rows: 6 fields then LEN data bytes (a row of more fields than 6 and 8 is two run
+    into one); ``per_record``: the commas of the header line."""
     lines = np.arange(tok.n_lines)
     lines = lines[tok.line_count > 0]
     stamp, ok = parse_fixed_point(tok, tok.at(lines, 0)[0], 3)
@@ -554,6 +752,7 @@ def _savvycan_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
     length, length_ok = parse_decimal(tok, tok.at(lines, 5)[0])
     run = byte_run_length(tok, lines, np.full(len(lines), 6))
     ok &= id_ok & ext_ok & bus_ok & length_ok & (length <= 64) & (run >= length)
+    ok &= tok.line_count[lines] <= 6 + np.maximum(length, 8)
     good = lines[ok]
     return (
         Frames(
@@ -568,6 +767,7 @@ def _savvycan_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
             dlc=np.where(length[ok] > 8, length_to_dlc(length[ok]), length[ok]),
             data_length=length[ok],
             data=_bytes_at(tok, good, np.full(len(good), 6), length[ok]),
+            bad_records=_separated_records(tok, lines[~ok], ord(","), per_record),
         ),
         lines[~ok],
     )
@@ -603,7 +803,9 @@ def _base64(tok: Tokens, index: np.ndarray, present: np.ndarray) -> tuple[np.nda
     return triples[keep], n_bytes, ok
 
 
-def _python_can_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
+def _python_can_block(
+    tok: Tokens, per_record: int = PYTHON_CAN_HEADER.count(",")
+) -> tuple[Frames, np.ndarray]:
     lines = np.arange(tok.n_lines)
     lines = lines[tok.line_count > 0]
     stamp, ok = parse_fixed_point(tok, tok.at(lines, 0)[0], 9)
@@ -633,6 +835,7 @@ def _python_can_block(tok: Tokens) -> tuple[Frames, np.ndarray]:
             dlc=np.where(fd, length_to_dlc(dlc[ok]), dlc[ok]),
             data_length=n_bytes,
             data=data,
+            bad_records=_separated_records(tok, lines[~ok], ord(","), per_record),
         ),
         lines[~ok],
     )
@@ -655,13 +858,16 @@ def read_can_csv(
     if dialect.kind == "css":
         parse, origin, separators = _css_block, 0, b";"
     elif dialect.kind == "savvycan":
-        parse, origin, separators = _savvycan_block, _savvycan_origin(path, body), b","
+        header = _head(path).splitlines()[dialect.header_line - 1]
+        parse = functools.partial(_savvycan_block, per_record=header.count(","))
+        origin, separators = _savvycan_origin(path, body), b","
     elif dialect.kind == "python-can":
         parse, origin, separators = _python_can_block, _python_can_origin(path, body), b","
     else:
         layout = columns_layout(_PEAK_LAYOUT_COLUMNS, "2.1", dialect.start_ns)
         parse, origin, separators = _trc_parser(layout), layout.start_ns, b",;"
-    yield from _drive(path, notify, reader, parse, origin, separators, body, progress)
+    unit = "records" if dialect.kind == "peak" else "frames"
+    yield from _drive(path, notify, reader, parse, origin, separators, body, progress, unit)
 
 
 def _first_value(path: Path, line: int, separator: str) -> float | None:

@@ -9,7 +9,11 @@ DBC decoded, ids no DBC knows) goes to ``ctx.can_decoding``. The text readers te
 is the channel number as the file writes it: BLF / ASC / TRC / CSS CSV channels are 1-based
 (``CAN 1`` -> 1), candump's is the trailing number of the interface name (``can0`` -> 0), SavvyCAN's
 ``Bus`` column is written 0-based and kept so. Damaged files: frames before the damage are kept and
-a :class:`~ingest.model.Notice` says what was lost; without any frame an
+a :class:`~ingest.model.Notice` with a :class:`~ingest.model.Loss` counts what was lost, against
+what the file announces: BLF objects against the header's object count, TRC records against their
+message numbers, ASC / candump / CSV frames one per damaged record line, ``expected`` None where
+the file was cut off and announces no count (an ASC without ``End TriggerBlock``, a BLF whose
+writer never completed its header). A clean file gets no loss. Without any frame an
 :class:`~ingest.errors.IngestError` subclass is raised.
 """
 
@@ -29,13 +33,13 @@ from ingest.can.dbc import LogDecoding
 from ingest.can.frames import Progress, rechunk
 from ingest.can.text_logs import read_can_csv, read_candump, read_trc, sniff_csv
 from ingest.errors import CorruptRecord
-from ingest.model import CAN_RAW_STREAM, Chunk, Notice, ReadContext, Reader
+from ingest.model import CAN_RAW_STREAM, Chunk, Loss, Notice, ReadContext, Reader
 from ingest.readers.sniff import starts_with
 
 VERSION = "tirepipe-can 1.0"
 _SNIFF_BYTES = 4096
 
-Parser = Callable[..., Iterator[pa.Table]]  # (path, notify, reader name[, progress=]) -> can_raw tables
+Parser = Callable[..., Iterator[pa.Table]]  # (path, notify, reader[, progress=]) -> can_raw tables
 
 _ASC_LINE = re.compile(r"^\s*\d+\.\d+\s+(\d+\s+(\S+\s+(Rx|Tx)\b|ErrorFrame)|CANFD\s)", re.IGNORECASE)
 _ASC_HEADER = re.compile(
@@ -106,8 +110,8 @@ def _reader(
     def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         """``can_raw`` chunks, each followed by its decoded DBC message chunks."""
 
-        def notify(message: str) -> None:
-            ctx.notices.append(Notice(path, name, message))
+        def notify(message: str, loss: Loss | None = None) -> None:
+            ctx.notices.append(Notice(path, name, message, loss))
 
         progress: dict[str, Progress] = {"progress": ctx.report_progress} if reports_progress else {}
         decoding = LogDecoding(ctx)
