@@ -106,6 +106,10 @@ class SensorParams:
         }
     )
     misalignment_rad: float = 0.014  # radial -> lateral cross-axis leak of the mounted sensor
+    # measuring range of the in-tire accelerometers, +/- g per wheel and axis: the sensor's own
+    # output saturates there (a flat top at the range, its own noise included), before the cable's
+    # mains pickup and the DAQ; None, or an axis left out: a range above every signal of the run
+    accel_range_g: dict[str, dict[str, float]] | None = None
     encoder_full_scale_v: float = 5.0
     encoder_ppr: int = 512
     # sensor angle (from the bottom, in the rolling direction) at which the encoder resets, rad

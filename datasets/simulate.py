@@ -204,16 +204,39 @@ def _tire_channels(
     return acc
 
 
-def _channel_noise(
+def _noise_parts(
     n: int, fs: float, density: float, mains_amp: float, mains_hz: float, rng: np.random.Generator
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
+    """(white, mains) noise of one channel: white of one-sided ``density`` (units^2/Hz) and the
+    mains hum of amplitude ``mains_amp`` at ``mains_hz`` with its third harmonic at a third of it."""
     t = np.arange(n) / fs
     white = rng.standard_normal(n) * np.sqrt(density * fs / 2.0)
     phase = rng.uniform(0.0, 2.0 * np.pi, size=2)
     mains = mains_amp * (
         np.sin(2 * np.pi * mains_hz * t + phase[0]) + np.sin(2 * np.pi * 3 * mains_hz * t + phase[1]) / 3.0
     )
+    return white, mains
+
+
+def _channel_noise(
+    n: int, fs: float, density: float, mains_amp: float, mains_hz: float, rng: np.random.Generator
+) -> np.ndarray:
+    white, mains = _noise_parts(n, fs, density, mains_amp, mains_hz, rng)
     return white + mains
+
+
+def sensor_output(
+    acc: np.ndarray, white: np.ndarray, mains: np.ndarray, range_m_s2: float | None
+) -> np.ndarray:
+    """What an in-tire accelerometer delivers to the DAQ, m/s^2.
+
+    ``acc`` plus the sensor's own (``white``) noise, held within the sensor's measuring range
+    ``+/- range_m_s2`` (a MEMS sensor's output saturates flat at its range), plus the ``mains`` hum
+    the cable picks up after the sensor. ``range_m_s2`` None: an unlimited range.
+    """
+    if range_m_s2 is None:
+        return acc + (white + mains)
+    return np.clip(acc + white, -range_m_s2, range_m_s2) + mains
 
 
 def band_power(x: np.ndarray, fs: float, band: tuple[float, float] = SNR_BAND_HZ) -> float:
@@ -317,8 +340,9 @@ def simulate_run(
     revolutions = []
     for wheel in campaign.instrumented_wheels:
         acc = _tire_channels(wheel, t_daq, sim, spec, campaign, rng)
+        ranges_g = (sensors.accel_range_g or {}).get(wheel, {})
         for axis in AXES:
-            measured = acc[axis] + _channel_noise(
+            white, mains = _noise_parts(
                 n_daq,
                 fs,
                 noise.white_density[wheel][axis],
@@ -326,6 +350,8 @@ def simulate_run(
                 sensors.mains_hz,
                 rng,
             )
+            range_g = ranges_g.get(axis)
+            measured = sensor_output(acc[axis], white, mains, None if range_g is None else range_g * G)
             volts = (
                 sensors.accel_axis_sign[wheel][axis]
                 * measured

@@ -31,6 +31,8 @@ __all__ = [
     "contact_edges",
     "contact_length_m",
     "contact_time_s",
+    "peak_diff",
+    "radial_edge_peaks",
     "radial_peak_diff",
 ]
 
@@ -194,6 +196,7 @@ def contact_edges(
     circ_polarity: int | None = None,
     fusion_tol_samples: float = 1.0,
     fusion_tol_fraction: float = 0.05,
+    circ_excluded: np.ndarray | None = None,
 ) -> ContactEdges:
     """Leading and trailing contact-patch edges per revolution, by three methods and fused.
 
@@ -223,6 +226,9 @@ def contact_edges(
         fusion_tol_samples, fusion_tol_fraction: a method is dropped from the fusion when it is
             further than ``max(fusion_tol_samples, fusion_tol_fraction * contact samples)`` from the
             median of the methods.
+        circ_excluded: True for the revolutions whose circumferential signal is left out (a
+            saturated sensor: its flat top hides where the extreme is), shape (n_rev,); their
+            "circ" estimates are NaN and the fusion uses the other two methods.
 
     Returns:
         ContactEdges: fused ``lead`` / ``trail`` (fractional sample indices, NaN where missing) and
@@ -343,6 +349,9 @@ def contact_edges(
             circ_polarity = 1 if (len(score) == 0 or np.median(score) >= 0) else -1
         s = 1.0 if circ_polarity >= 0 else -1.0
         circ_l, circ_t = c_lead[s], c_trail[s]
+        if circ_excluded is not None:
+            circ_l = np.where(circ_excluded, np.nan, circ_l)
+            circ_t = np.where(circ_excluded, np.nan, circ_t)
     else:
         circ_l, circ_t = nan.copy(), nan.copy()
 
@@ -389,6 +398,43 @@ def contact_length_m(
     )
 
 
+def radial_edge_peaks(
+    radial: np.ndarray,
+    edges: ContactEdges,
+    search_fraction: float = 1.0,
+    min_search_samples: float = 2.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Radial edge peaks per revolution, m/s^2: (peak just before the leading edge, peak just after
+    the trailing edge).
+
+    The maxima of the radial acceleration (m/s^2) in ``[lead - W, lead]`` and ``[trail, trail + W]``,
+    with ``W = max(search_fraction * (trail - lead), min_search_samples)`` samples, heights by
+    parabolic interpolation; NaN without edges or without a peak in a window.
+    """
+    r = np.asarray(radial, dtype=np.float64)
+    lead = np.asarray(edges.lead, dtype=np.float64)
+    trail = np.asarray(edges.trail, dtype=np.float64)
+    n_rev = len(lead)
+    p1, p2 = np.full(n_rev, np.nan), np.full(n_rev, np.nan)
+    ok = np.isfinite(lead) & np.isfinite(trail) & (trail > lead)
+    if not ok.any() or len(r) < 3:
+        return p1, p2
+    win = np.where(ok, np.maximum(search_fraction * (trail - lead), min_search_samples), 0.0)
+    cls, width = _classes(win + 2.0)
+    yr = _raw(r)
+    for c in np.unique(cls[ok]):
+        sel = np.flatnonzero((cls == c) & ok)
+        w = int(width[sel[0]])
+        p1[sel] = _window_extreme(yr, len(r), lead[sel] - win[sel], lead[sel], 1.0, w)[1]
+        p2[sel] = _window_extreme(yr, len(r), trail[sel], trail[sel] + win[sel], 1.0, w)[1]
+    return p1, p2
+
+
+def peak_diff(lead_peak: np.ndarray, trail_peak: np.ndarray) -> np.ndarray:
+    """``|lead_peak| - |trail_peak|`` (m/s^2): the radial peak difference of two edge peaks."""
+    return np.abs(lead_peak) - np.abs(trail_peak)
+
+
 def radial_peak_diff(
     radial: np.ndarray,
     edges: ContactEdges,
@@ -398,32 +444,12 @@ def radial_peak_diff(
 ) -> np.ndarray:
     """Radial peak difference per revolution, m/s^2 (seed 001 section 3.6, CONTRACT.md).
 
-    ``|radial peak just before the leading edge| - |radial peak just after the trailing edge|``:
-    the maxima of the radial acceleration in ``[lead - W, lead]`` and ``[trail, trail + W]``, with
-    ``W = max(search_fraction * (trail - lead), min_search_samples)`` samples, heights by parabolic
-    interpolation. Positive under driving torque, negative under braking; NaN without edges or
-    without a peak in a window. Not normalised (m/s^2, as the contract says).
+    ``|radial peak just before the leading edge| - |radial peak just after the trailing edge|``
+    (:func:`radial_edge_peaks`). Positive under driving torque, negative under braking; NaN without
+    edges or without a peak in a window. Not normalised (m/s^2, as the contract says).
 
     ``sample_rate_hz`` is accepted for symmetry with the other features (the windows scale with
     the contact itself, so no rate is needed).
     """
     del sample_rate_hz
-    r = np.asarray(radial, dtype=np.float64)
-    lead = np.asarray(edges.lead, dtype=np.float64)
-    trail = np.asarray(edges.trail, dtype=np.float64)
-    n_rev = len(lead)
-    out = np.full(n_rev, np.nan)
-    ok = np.isfinite(lead) & np.isfinite(trail) & (trail > lead)
-    if not ok.any() or len(r) < 3:
-        return out
-    win = np.where(ok, np.maximum(search_fraction * (trail - lead), min_search_samples), 0.0)
-    cls, width = _classes(win + 2.0)
-    p1, p2 = np.full(n_rev, np.nan), np.full(n_rev, np.nan)
-    yr = _raw(r)
-    for c in np.unique(cls[ok]):
-        sel = np.flatnonzero((cls == c) & ok)
-        w = int(width[sel[0]])
-        p1[sel] = _window_extreme(yr, len(r), lead[sel] - win[sel], lead[sel], 1.0, w)[1]
-        p2[sel] = _window_extreme(yr, len(r), trail[sel], trail[sel] + win[sel], 1.0, w)[1]
-    out[ok] = np.abs(p1[ok]) - np.abs(p2[ok])
-    return out
+    return peak_diff(*radial_edge_peaks(radial, edges, search_fraction, min_search_samples))

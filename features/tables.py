@@ -11,7 +11,7 @@ import numpy as np
 
 from features import contact, lateral, revolutions
 from features.model import ContactEdges, Revolutions
-from features.quality import rejection_reasons, window_abs_max
+from features.quality import blank_saturated, rejection_reasons, saturation_flags, window_abs_max
 
 UNITS = {
     "rev": "1",
@@ -24,6 +24,8 @@ UNITS = {
     "contact_length_m": "m",
     "contact_angle_deg": "deg",
     "radial_peak_diff": "m/s^2",
+    "radial_peak_lead": "m/s^2",
+    "radial_peak_trail": "m/s^2",
     "lat_mean_rev": "m/s^2",
     "lat_rms_rev": "m/s^2",
     "lat_mean_cp": "m/s^2",
@@ -35,6 +37,9 @@ UNITS = {
     "edge_spread_samples": "1",
     "valid": "",
     "reject_reason": "",
+    "saturated_radial": "",
+    "saturated_circ": "",
+    "saturated_lat": "",
 }
 
 
@@ -115,12 +120,16 @@ def revolution_table(wheel: WheelArrays, radius_m: float, params: FeatureParams 
     fs = wheel.sample_rate_hz
     revs = cut_revolutions(wheel, params)
     omega = revolutions.angular_speed(revs, fs)
-    edges = contact.contact_edges(wheel.radial, wheel.circ, revs, fs, omega, radius_m)
+    axes = {"radial": wheel.radial, "circ": wheel.circ, "lat": wheel.lat}
+    saturated = saturation_flags(axes, revs.start, revs.end)
+    edges = contact.contact_edges(
+        wheel.radial, wheel.circ, revs, fs, omega, radius_m, circ_excluded=saturated["circ"]
+    )
     found = np.isfinite(edges.lead) & np.isfinite(edges.trail)
     contact_time = contact.contact_time_s(edges, fs)
     length = contact.contact_length_m(edges, fs, omega, radius_m)
     angle = contact.contact_angle_deg(edges, fs, omega)
-    peak_diff = contact.radial_peak_diff(wheel.radial, edges, fs)
+    peak_lead, peak_trail = contact.radial_edge_peaks(wheel.radial, edges)
     stats = lateral.lateral_statistics(wheel.lat, revs, edges.lead, edges.trail, fs, params.lateral_cutoff_hz)
     deflection = lateral.deflection_fit(
         wheel.lat, edges.lead, edges.trail, omega, radius_m, fs, mains_hz=wheel.mains_hz
@@ -154,7 +163,9 @@ def revolution_table(wheel: WheelArrays, radius_m: float, params: FeatureParams 
         "contact_time_s": contact_time,
         "contact_length_m": length,
         "contact_angle_deg": angle,
-        "radial_peak_diff": peak_diff,
+        "radial_peak_diff": contact.peak_diff(peak_lead, peak_trail),
+        "radial_peak_lead": peak_lead,
+        "radial_peak_trail": peak_trail,
         "edge_spread_samples": _edge_spread(edges),
         **{k: stats[k] for k in ("lat_mean_rev", "lat_rms_rev", "lat_mean_cp", "lat_rms_cp")},
         **{k: deflection[k] for k in ("defl_a2", "defl_a1", "defl_a0")},
@@ -162,4 +173,4 @@ def revolution_table(wheel: WheelArrays, radius_m: float, params: FeatureParams 
         "reject_reason": reason,
         "edges_found": found,
     }
-    return table
+    return blank_saturated(table, saturated)

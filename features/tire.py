@@ -17,6 +17,7 @@ import pyarrow as pa
 
 from features import modes, sampling, snr
 from features.family import Family, FamilyContext, RoleData, RolesMissing, WheelSignals, to_arrow
+from features.quality import SATURATION_AXES
 from features.tables import UNITS, FeatureParams, WheelArrays, revolution_table
 
 CHUNK_S = 60.0  # signals are processed in slices of this length, s
@@ -116,7 +117,9 @@ def _quality_table(
     noise_powers: dict[str, float] | None,
     radius_m: float,
 ) -> pa.Table:
-    """One row per run and wheel: data quality, SNR per axis and the sampling-rate advice."""
+    """One row per run and wheel: data quality, SNR per axis, the sampling-rate advice and, per axis,
+    the revolutions whose sensor saturated (``saturated_<axis>``: count; ``saturated_<axis>_ratio``:
+    share of all revolutions)."""
     valid = revs["valid"]
     speed = float(np.nanmedian(revs["speed_m_s"][valid])) if np.any(valid) else 0.0
     angle = float(np.nanmedian(revs["contact_angle_deg"][valid])) if np.any(valid) else float("nan")
@@ -142,6 +145,10 @@ def _quality_table(
     }
     for reason in REJECT_REASONS:
         row[f"rejected_{reason}"] = int(sum(reason in r.split(";") for r in revs["reject_reason"]))
+    for axis in SATURATION_AXES:
+        flags = revs[f"saturated_{axis}"]
+        row[f"saturated_{axis}"] = int(np.sum(flags))
+        row[f"saturated_{axis}_ratio"] = float(np.mean(flags)) if len(flags) else 0.0
     for axis in AXES:
         value = float("nan")
         if powers is not None and noise_powers is not None and noise_powers[axis] > 0:
@@ -230,10 +237,20 @@ def compute(data: RoleData, wheel: str, context: FamilyContext) -> dict[str, pa.
 
 
 def summary(tables: Mapping[str, pa.Table]) -> str:
-    """``22/22 valid revolutions, 3 mode rows``."""
+    """``22/22 valid revolutions, 3 mode rows``, and where a sensor saturated
+    ``; saturated sensor (features of the clipped part left empty): radial 17/22``."""
     revs = tables["revolutions"]
     valid = int(np.sum(revs.column("valid").to_numpy(zero_copy_only=False)))
-    return f"{valid}/{revs.num_rows} valid revolutions, {tables['modes'].num_rows} mode rows"
+    text = f"{valid}/{revs.num_rows} valid revolutions, {tables['modes'].num_rows} mode rows"
+    counts = {
+        axis: int(np.sum(revs.column(f"saturated_{axis}").to_numpy(zero_copy_only=False)))
+        for axis in SATURATION_AXES
+        if f"saturated_{axis}" in revs.column_names
+    }
+    saturated = [f"{axis} {n}/{revs.num_rows}" for axis, n in counts.items() if n]
+    if saturated:
+        text += f"; saturated sensor (features of the clipped part left empty): {', '.join(saturated)}"
+    return text
 
 
 FAMILY = Family(

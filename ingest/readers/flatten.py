@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import operator
 import re
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import cache
@@ -43,6 +44,7 @@ from ingest.model import (
     TIME_UNIX,
     UNIT_KEY,
     Chunk,
+    Loss,
     Notice,
     ReadContext,
 )
@@ -54,6 +56,14 @@ MAX_CHUNK_BYTES = 256 * 2**20
 """Raw message bytes per Arrow table at most (a chunk of large messages such as images is cut early)."""
 
 PUBLISH_TIME_COLUMN = "publish_time_ns"
+
+MAX_SPLIT_ITEMS = 1024
+"""A fixed-size numeric array of up to this many items becomes one column per item; a longer one
+becomes one fixed-size list column."""
+
+MAX_UNROLLED_FIELDS = 1024
+"""Fields one ROS message type may have once its fixed-size arrays of strings or messages are
+unrolled (a definition embedded in the file could ask for millions; rosbags generates code per field)."""
 
 
 # ----------------------------------------------------------------------------------------- type tree
@@ -212,6 +222,8 @@ def _compile_node(node: Node, path: str, steps: tuple[Step, ...]) -> list[_Colum
         case Struct():
             return _compile(node, f"{path}.", steps)
         case Array(item=item, size=size):
+            if _is_numeric(item) and size > MAX_SPLIT_ITEMS:
+                return [_Column(path, _getter(steps), "whole", node)]
             if _is_numeric(item):
                 return [_Column(path, _getter(steps), "split", item, size)]
             columns: list[_Column] = []
@@ -429,6 +441,39 @@ class Decoding:
     root: Struct | None
 
 
+MAX_DAMAGE_LISTED = 3
+"""Damaged places named in one notice at most (the rest are counted)."""
+
+
+@dataclass(frozen=True)
+class Announced:
+    """The message counts a file (or bag) announces for itself, to check what was read against.
+
+    Attributes:
+        source: where the counts come from, for notices (``"its Statistics record"``); ``""`` when
+            the file announces no count.
+        by_topic: messages per topic; empty when only the total is announced.
+        total: messages of the whole file when only that is announced.
+        unattributed: announced messages of channels the file never declares (no topic known).
+    """
+
+    source: str = ""
+    by_topic: dict[str, int] = field(default_factory=dict)
+    total: int | None = None
+    unattributed: int = 0
+
+    @property
+    def known(self) -> bool:
+        """True when the file announces a count (per topic or in total)."""
+        return bool(self.by_topic) or self.total is not None
+
+    def expected_total(self) -> int | None:
+        """All messages announced; None when nothing is."""
+        if self.by_topic:
+            return sum(self.by_topic.values()) + self.unattributed
+        return self.total
+
+
 @dataclass
 class _Channel:
     """One channel / connection of the file: its topic, candidate decodings and counts."""
@@ -445,6 +490,7 @@ class _Channel:
     messages: int = 0
     raw_count: int = 0
     first_error: str = ""
+    last_time: int | None = None
 
 
 class Streams:
@@ -489,6 +535,8 @@ class Streams:
         channel = self.channels[key]
         channel.messages += 1
         self.message_count += 1
+        if channel.last_time is None or time_ns > channel.last_time:
+            channel.last_time = time_ns
         if self.first_time is None or time_ns < self.first_time:
             self.first_time = time_ns
         if self.last_time is None or time_ns > self.last_time:
@@ -585,16 +633,110 @@ class Streams:
                     f"decode ({channel.first_error}) and are kept as raw bytes in stream {raw_stream!r}"
                 )
 
-    def settle(self, damage: list[IngestError]) -> None:
-        """Raise the first damage when no message could be read at all, otherwise note each one."""
-        if damage and self.message_count == 0:
-            raise damage[0]
-        for error in damage:
-            where = f" at byte {error.offset}" if error.offset is not None else ""
-            self._notice(f"{error.reason}{where}; {self.message_count} messages read")
+    def kept_by_topic(self) -> Counter[str]:
+        """Messages read per topic (decoded or kept raw), over every channel of the topic."""
+        kept: Counter[str] = Counter()
+        for channel in self.channels.values():
+            kept[channel.topic] += channel.messages
+        return kept
 
-    def _notice(self, message: str) -> None:
-        self.ctx.notices.append(Notice(self.path, self.reader, message))
+    def _last_time(self, topic: str) -> int | None:
+        times = [c.last_time for c in self.channels.values() if c.topic == topic and c.last_time is not None]
+        return max(times) if times else None
+
+    def settle(
+        self, damage: list[IngestError], announced: Announced | None = None, lossy: bool = True
+    ) -> None:
+        """Check what was read against what the file announces and add the notices.
+
+        One notice with a :class:`~ingest.model.Loss` per stream whose messages fall short of the
+        announced count; where the file announces no count and ``lossy`` damage was found, one per
+        stream read with the count unknown. Without loss, one informative notice per damage, and one
+        for topics holding more messages than announced.
+
+        Args:
+            damage: what the scan found wrong, in file order.
+            announced: the counts the file announces for itself; None: it announces none.
+            lossy: whether some of the damage may have cost messages (a cut, a skipped chunk); damage
+                that cannot (a missing footer after the whole data section) is only reported.
+
+        Raises:
+            IngestError: the first damage, when no message could be read and some were announced
+                (or none are and the damage may have cost some).
+        """
+        announced = announced or Announced()
+        nothing_was_due = announced.known and announced.expected_total() == 0 and not lossy
+        if damage and self.message_count == 0 and not nothing_was_due:
+            raise damage[0]
+        losses = self._losses(announced, unknown=lossy and bool(damage))
+        prefix = self._damage_text(damage)
+        for loss, detail in losses:
+            self._notice(f"{prefix}{loss.describe()}{detail}", loss)
+        if not losses:
+            for error in damage:
+                self._notice(f"{error.reason}{_where(error)}; {self.message_count} messages read")
+        self._surplus(announced)
+
+    def _losses(self, announced: Announced, unknown: bool) -> list[tuple[Loss, str]]:
+        """The losses against the announced counts (``unknown``: also where nothing is announced)."""
+        source = f" (counts announced by {announced.source})"
+        if announced.by_topic:
+            kept = self.kept_by_topic()
+            out = [
+                (Loss("messages", kept[topic], expected, stream_name(topic)), source)
+                for topic, expected in sorted(announced.by_topic.items())
+                if kept[topic] < expected
+            ]
+            if announced.unattributed:
+                detail = f" of channels the file never declares{source}"
+                out.append((Loss("messages", 0, announced.unattributed), detail))
+            return out
+        if announced.total is not None:
+            if self.message_count < announced.total:
+                return [(Loss("messages", self.message_count, announced.total), source)]
+            return []
+        if not unknown:
+            return []
+        out = []
+        for topic, kept in sorted(self.kept_by_topic().items()):
+            last = self._last_time(topic)
+            detail = " (the file announces no message counts"
+            detail += f"; last message read at {last} ns)" if last is not None else ")"
+            out.append((Loss("messages", kept, None, stream_name(topic)), detail))
+        return out
+
+    def _damage_text(self, damage: list[IngestError]) -> str:
+        if not damage:
+            return f"{self.message_count} messages read, fewer than announced: "
+        parts = [f"{error.reason}{_where(error)}" for error in damage[:MAX_DAMAGE_LISTED]]
+        if len(damage) > MAX_DAMAGE_LISTED:
+            parts.append(f"and {len(damage) - MAX_DAMAGE_LISTED} more damaged places")
+        return "; ".join(parts) + f"; {self.message_count} messages read: "
+
+    def _surplus(self, announced: Announced) -> None:
+        """An informative notice for topics holding more messages than announced (kept as read)."""
+        kept = self.kept_by_topic()
+        more = [
+            f"{topic}: {kept[topic]} read, {expected} announced"
+            for topic, expected in sorted(announced.by_topic.items())
+            if kept[topic] > expected
+        ]
+        more += [
+            f"{topic}: {n} read, none announced"
+            for topic, n in sorted(kept.items())
+            if announced.by_topic and topic not in announced.by_topic and n
+        ]
+        if more:
+            self._notice(
+                f"more messages than {announced.source} announces (all are kept): " + "; ".join(more)
+            )
+
+    def _notice(self, message: str, loss: Loss | None = None) -> None:
+        self.ctx.notices.append(Notice(self.path, self.reader, message, loss))
+
+
+def _where(error: IngestError) -> str:
+    return f" at byte {error.offset}" if error.offset is not None else ""
 
 
 # --------------------------------------------------------------------------------- ROS definitions
@@ -626,13 +768,52 @@ _SERVICE_EVENT_INFO = "service_msgs/msg/ServiceEventInfo"
 
 
 def ros_root(store: Typestore, typename: str) -> Struct:
-    """Type tree of ROS message ``typename`` from the field definitions of ``store``."""
+    """Type tree of ROS message ``typename`` from the field definitions of ``store``.
+
+    Raises:
+        ValueError: a field type is not supported, or the type's fixed-size arrays of strings or
+            messages hold more than :data:`MAX_UNROLLED_FIELDS` fields in all (the definition comes
+            from the file; rosbags would generate code for each of them).
+    """
+    root = _ros_struct(store, typename)
+    fields = _unrolled_fields(root)
+    if fields > MAX_UNROLLED_FIELDS:
+        raise ValueError(
+            f"{typename} has {fields} fields once its fixed-size arrays are unrolled "
+            f"(at most {MAX_UNROLLED_FIELDS} are decoded)"
+        )
+    return root
+
+
+def _ros_struct(store: Typestore, typename: str) -> Struct:
     return Struct(
         tuple(
             (name, normalize_fieldname(name), _ros_node(store, desc))
             for name, desc in store.fielddefs[typename][1]
         )
     )
+
+
+def _unrolled_fields(node: Node) -> int:
+    """Fields of ``node`` counting each element of a fixed-size array of non-numeric items."""
+    match node:
+        case Struct(fields=fields):
+            return max(1, sum(_unrolled_fields(child) for _, _, child in fields))
+        case Array(item=item, size=size) if not _is_numeric(item):
+            return size * _unrolled_fields(item)
+        case Sequence(item=item):
+            return _unrolled_fields(item)
+    return 1
+
+
+def _holds_bytes(node: Node) -> bool:
+    """False for a message type that serializes to no bytes at all (a ROS 1 ``std_msgs/Empty``)."""
+    match node:
+        case Struct(fields=fields):
+            return any(_holds_bytes(child) for _, _, child in fields)
+        case Array(item=item, size=size):
+            return size > 0 and _holds_bytes(item)
+    return True
 
 
 def _ros_node(store: Typestore, desc: Any) -> Node:
@@ -643,11 +824,16 @@ def _ros_node(store: Typestore, desc: Any) -> Node:
             raise ValueError(f"ROS base type {base!r} is not supported")
         return Scalar(_ROS_BASE_TYPES[base])
     if kind == Nodetype.NAME:
-        return ros_root(store, rest)
+        return _ros_struct(store, rest)
     if kind == Nodetype.ARRAY:
         return Array(_ros_node(store, rest[0]), int(rest[1]))
     if kind == Nodetype.SEQUENCE:
-        return Sequence(_ros_node(store, rest[0]))
+        item = _ros_node(store, rest[0])
+        if not _holds_bytes(item):
+            raise ValueError(
+                "a sequence of a message type without fields is not supported (its length is unbounded)"
+            )
+        return Sequence(item)
     raise ValueError(f"ROS field kind {kind!r} is not supported")
 
 

@@ -64,10 +64,13 @@ from ingest.model import (
     TIME_UNIX,
     UNIT_KEY,
     Chunk,
+    Loss,
     Notice,
     ReadContext,
     Reader,
 )
+from ingest.readers.mdf_accounting import Announced, Announcer, Tally, damaged_blocks
+from ingest.readers.mdf_layout import read_layout
 from ingest.readers.sniff import starts_with
 
 NAME = "mdf"
@@ -285,14 +288,16 @@ def _select(
     return mdf.select(channels, raw=raw, copy_master=False, record_count=records)
 
 
-def group_table(mdf: MDF, index: int, start_ns: int, records: int | None = None) -> pa.Table:
+def group_table(
+    mdf: MDF, index: int, start_ns: int, records: int | None = None, skip: frozenset[int] = frozenset()
+) -> pa.Table:
     """One measurement channel group as a table (``time_ns`` first), physical values.
 
-    ``records`` limits the number of records read (None: all).
+    ``records`` limits the number of records read (None: all); ``skip``: channel indexes left out.
     """
     group = mdf.groups[index]
     master = _master_index(group)
-    indexes = [j for j in range(len(group.channels)) if j != master]
+    indexes = [j for j in range(len(group.channels)) if j != master and j not in skip]
     signals = _select(mdf, index, indexes, records)
     text_idx = [
         j
@@ -416,6 +421,7 @@ def _chunks(stream: str, table: pa.Table, rows: int) -> Iterator[Chunk]:
 def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     """Yield the chunks of every channel group of an MDF file (see the module docstring)."""
     path = Path(path)
+    layout = read_layout(path)
     mdf, notes = _open(path)
     try:
         start_ns, local = start_time_ns(mdf)
@@ -423,71 +429,218 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             ctx.notices.append(
                 Notice(path, NAME, "header start time is local time without UTC offset: taken as UTC")
             )
-        rows = max(1, int(ctx.chunk_rows))
-        used: set[str] = {CAN_RAW_STREAM}
-        frames: list[pa.Table] = []
-        work = _Work(ctx, mdf)
-        for index, group in enumerate(mdf.groups):
-            cycles = int(group.channel_group.cycles_nr)
-            if cycles == 0 or not group.channels:
-                continue
-            kind = can_frame_type(group)
-            work.read_group(cycles)
-            table = _read_group(
-                path, index, lambda n, i=index, k=kind: _group_or_frames(mdf, i, k, start_ns, n), notes
-            )
-            if table.num_rows < cycles:
-                ctx.notices.append(
-                    Notice(
-                        path, NAME, f"group {index}: {table.num_rows} of {cycles} records readable; kept them"
-                    )
-                )
-            if kind is not None:
-                frames.append(table)
-                continue
-            yield from _chunks(unique(group_name(group, index), used), table, rows)
-        if frames:
-            can_raw = pa.concat_tables(frames)
+        reading = _FileReading(path, ctx, mdf, start_ns, Announcer(path, layout), notes)
+        for index in range(len(mdf.groups)):
+            yield from reading.group(index)
+        reading.finish_groups()
+        if reading.frames:
+            can_raw = pa.concat_tables(reading.frames)
             can_raw = can_raw.take(np.argsort(can_raw.column(TIME_COLUMN).to_numpy(), kind="stable"))
-            yield from _can_chunks(path, can_raw, rows, ctx, work)
-        work.finish()
+            yield from _can_chunks(path, can_raw, reading.rows, ctx, reading.work)
+        reading.work.finish()
     finally:
         mdf.close()
         ctx.notices.extend(Notice(path, NAME, f"asammdf: {note}") for note in dict.fromkeys(notes))
 
 
-def _group_or_frames(mdf: MDF, index: int, kind: str | None, start_ns: int, records: int | None) -> pa.Table:
+class _FileReading:
+    """Reads the channel groups of one open file one by one, counting what each loses (rows of its
+    stream, or CAN frames of ``can_raw``) against what the file announces.
+
+    A group that cannot be read (a damaged block, a channel outside its records) is skipped with a
+    counted loss while other groups give rows; when none does, the first such error is raised.
+    """
+
+    def __init__(
+        self, path: Path, ctx: ReadContext, mdf: MDF, start_ns: int, announcer: Announcer, notes: list[str]
+    ) -> None:
+        self.path = path
+        self.notes = notes
+        self.ctx = ctx
+        self.mdf = mdf
+        self.start_ns = start_ns
+        self.announcer = announcer
+        self.rows = max(1, int(ctx.chunk_rows))
+        self.used: set[str] = {CAN_RAW_STREAM}
+        self.frames: list[pa.Table] = []
+        self.can = Tally("frames")
+        self.can_groups: list[int] = []
+        self.work = _Work(ctx, mdf)
+        self.failures: list[CorruptRecord] = []
+        self.read_rows = 0
+
+    def group(self, index: int) -> Iterator[Chunk]:
+        """The chunks of group ``index`` (none for CAN groups: their frames are kept for ``can_raw``)."""
+        group = self.mdf.groups[index]
+        cycles = int(group.channel_group.cycles_nr)
+        announced = self.announcer.group(group.channel_group.address, cycles)
+        if announced.vlsd or (cycles == 0 and not announced.expected and not announced.damage):
+            return
+        kind = can_frame_type(group) if group.channels else None
+        stream = CAN_RAW_STREAM if kind else unique(group_name(group, index), self.used)
+        tally = self.can if kind else Tally("rows")
+        table, reasons = self._table(index, kind, stream, announced)
+        tally.add(table.num_rows if table is not None else 0, announced, reasons)
+        self.read_rows += table.num_rows if table is not None else 0
+        if kind:
+            self.can_groups.append(index)
+            if table is not None:
+                self.frames.append(table)
+            return
+        self._notice(f"channel group {index}", stream, tally)
+        if table is not None:
+            yield from _chunks(stream, table, self.rows)
+
+    def _table(
+        self, index: int, kind: str | None, stream: str, announced: Announced
+    ) -> tuple[pa.Table | None, list[str]]:
+        """The group's table and the damage met reading it (None: the group could not be read)."""
+        group = self.mdf.groups[index]
+        if not group.channels:
+            return None, ["its channels cannot be read (the group links to no channel block)"]
+        self.work.read_group(int(group.channel_group.cycles_nr))
+        try:
+            outside = _channels_outside_records(self.path, group, index) if self.mdf.version >= "4" else []
+            if outside and kind:
+                raise outside[0][1]
+            skip = frozenset(j for j, _ in outside)
+            table, reasons = _read_group(
+                self.path,
+                index,
+                group,
+                lambda n: _group_or_frames(self.mdf, index, kind, self.start_ns, n, skip),
+                announced.limit,
+                self.notes,
+            )
+        except CorruptRecord as exc:
+            self.failures.append(exc)
+            return None, [f"the group cannot be read: {exc.reason}"]
+        for j, error in outside:
+            self._channel_loss(stream, group.channels[j].name, table.num_rows, announced, error)
+        return table, reasons
+
+    def _channel_loss(
+        self, stream: str, channel: str, rows: int, announced: Announced, error: CorruptRecord
+    ) -> None:
+        expected = announced.expected if announced.expected is not None else rows
+        loss = Loss("rows", 0, expected, f"{stream}/{channel}")
+        self.ctx.notices.append(Notice(self.path, NAME, f"{error.reason}: left out, {loss.describe()}", loss))
+
+    def _notice(self, what: str, stream: str, tally: Tally) -> None:
+        """The stream's loss notice (if it lost rows), or its informative notes."""
+        loss = tally.loss(stream)
+        details = "; ".join([*tally.reasons, *tally.notes])
+        if loss is not None:
+            message = f"{what}: {loss.describe()}" + (f": {details}" if details else "")
+            self.ctx.notices.append(Notice(self.path, NAME, message, loss))
+        elif tally.notes:
+            self.ctx.notices.append(Notice(self.path, NAME, f"{what} ({stream}): {details}"))
+
+    def finish_groups(self) -> None:
+        """After the last group: the CAN frames' notice; the first error when no group gave rows."""
+        if self.failures and self.read_rows == 0:
+            raise self.failures[0]
+        if self.can_groups:
+            groups = ", ".join(str(i) for i in self.can_groups)
+            what = f"CAN bus logging group{'s' if len(self.can_groups) > 1 else ''} {groups}"
+            self._notice(what, CAN_RAW_STREAM, self.can)
+
+
+def _channels_outside_records(path: Path, group: Any, index: int) -> list[tuple[int, CorruptRecord]]:
+    """Channels of ``group`` whose bytes (byte offset, bit offset and bit count of their CN block) lie
+    outside the group's records: reading them would read past each record (asammdf does that in C)."""
+    channel_group = group.channel_group
+    if channel_group.flags & v4c.FLAG_CG_VLSD:
+        return []
+    record_bytes = int(channel_group.samples_byte_nr)
+    outside = []
+    for j, channel in enumerate(group.channels):
+        if channel.channel_type in (v4c.CHANNEL_TYPE_VIRTUAL_MASTER, v4c.CHANNEL_TYPE_VIRTUAL):
+            continue
+        end = int(channel.byte_offset) + (int(channel.bit_offset) + int(channel.bit_count) + 7) // 8
+        if end > record_bytes:
+            reason = (
+                f"channel {channel.name!r} of group {index}: its bytes {channel.byte_offset}..{end} lie "
+                f"outside the group's {record_bytes}-byte records"
+            )
+            outside.append((j, CorruptRecord(path, NAME, reason, offset=getattr(channel, "address", None))))
+    return outside
+
+
+def _group_or_frames(
+    mdf: MDF, index: int, kind: str | None, start_ns: int, records: int | None, skip: frozenset[int]
+) -> pa.Table:
     return (
         can_frames(mdf, index, kind, start_ns, records)
         if kind
-        else group_table(mdf, index, start_ns, records)
+        else group_table(mdf, index, start_ns, records, skip)
     )
 
 
 def _read_group(
-    path: Path, index: int, build: Callable[[int | None], pa.Table], notes: list[str]
-) -> pa.Table:
-    """Read one group; when asammdf finds fewer samples than records (cut file), keep the shorter part."""
-    records: int | None = None
-    for _attempt in range(2):
+    path: Path,
+    index: int,
+    group: Any,
+    build: Callable[[int | None], pa.Table],
+    records: int | None,
+    notes: list[str],
+) -> tuple[pa.Table, list[str]]:
+    """Read one group (at most ``records`` records; None: all): the table and the damage met.
+
+    When asammdf finds fewer samples than records (cut file), the shorter part is kept; when the group
+    cannot be read because compressed blocks of it are damaged, those blocks are skipped (records not
+    split across blocks). Raises :class:`CorruptRecord` when neither helps. asammdf's other warnings go
+    to ``notes``.
+    """
+    reasons: list[str] = []
+    tried: set[str] = set()
+    while True:
         with _captured_warnings() as warnings, contextlib.redirect_stdout(io.StringIO()):
             try:
                 table = build(records)
                 notes.extend(warnings)
-                return table
+                return table, reasons
             except IngestError:
                 raise
             except (
                 Exception
             ) as exc:  # damaged data blocks surface as zlib.error, ValueError, MdfException ...
-                found = _MISMATCH_RE.search(str(exc))
-                if found is None or records is not None:
-                    raise CorruptRecord(
-                        path, NAME, f"cannot read channel group {index}: {type(exc).__name__}: {exc}"
-                    ) from exc
-                records = min(int(found.group(1)), int(found.group(2)))
-                notes.append(f"group {index}: {exc}; kept the first {records} records")
-    raise CorruptRecord(path, NAME, f"cannot read channel group {index}")
+                failure = exc
+        found = _MISMATCH_RE.search(str(failure))
+        if found is not None and "cut" not in tried:
+            tried.add("cut")
+            records = min(int(found.group(1)), int(found.group(2)), records or sys.maxsize)
+            reasons.append(f"asammdf: {failure}; kept the first {records} records")
+            continue
+        skipped = _skip_damaged_blocks(path, group) if "skip" not in tried else None
+        if skipped is None:
+            raise CorruptRecord(
+                path, NAME, f"cannot read channel group {index}: {type(failure).__name__}: {failure}"
+            ) from failure
+        tried.add("skip")
+        records, reason = skipped
+        reasons.append(reason)
+
+
+def _skip_damaged_blocks(path: Path, group: Any) -> tuple[int, str] | None:
+    """Leave the damaged compressed blocks out of ``group`` (see :func:`damaged_blocks`): (records left,
+    what was skipped); None when no block is found damaged, records span blocks, or none is left."""
+    damaged = damaged_blocks(path, group) if group.data_location == v4c.LOCATION_ORIGINAL_FILE else None
+    record_bytes = int(group.channel_group.samples_byte_nr) + int(group.channel_group.invalidation_bytes_nr)
+    blocks = list(group.get_data_blocks())
+    if not damaged or not record_bytes or any(int(b.original_size) % record_bytes for b in blocks):
+        return None
+    bad = {address for address, _ in damaged}
+    kept = [b for b in blocks if int(b.address) not in bad]
+    if not kept:
+        return None
+    group.set_blocks_info(kept)
+    records = sum(int(b.original_size) for b in kept) // record_bytes
+    where = "; ".join(f"at byte {address:,}: {error}" for address, error in damaged)
+    return (
+        records,
+        f"skipped {len(damaged)} damaged compressed block{'s' if len(damaged) > 1 else ''} ({where})",
+    )
 
 
 class _Work:

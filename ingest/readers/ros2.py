@@ -12,6 +12,7 @@ and a notice says so. A lone ``.db3`` file can be read too.
 from __future__ import annotations
 
 import io
+import os
 import sqlite3
 from collections import Counter
 from collections.abc import Iterator
@@ -21,11 +22,11 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-import zstandard
 
 from ingest.errors import CorruptRecord, IngestError, TruncatedFile, UnsupportedFile
 from ingest.model import Chunk, Notice, ReadContext, Reader
-from ingest.readers.flatten import PUBLISH_TIME_COLUMN, Decoding, Streams, ros_decodings
+from ingest.readers.decompress import decompress_stream
+from ingest.readers.flatten import PUBLISH_TIME_COLUMN, Announced, Decoding, Streams, ros_decodings
 from ingest.readers.mcap_file import McapDecoders, McapScan
 
 NAME = "ros2"
@@ -93,7 +94,9 @@ class _Bag:
         self.mcap_decoders = McapDecoders()
         self.ros_decodings: dict[tuple[str, str, str], tuple[tuple[Decoding, ...], str]] = {}
         self.topic_counts: Counter[str] = Counter()
-        self.message_decompressor: zstandard.ZstdDecompressor | None = None
+        self.messages_compressed = False
+        self.lossy = False
+        self.storage_announced: list[Announced] = []
 
     def read_file(self, file: Path, index: int, compressed: bool) -> Iterator[Chunk]:
         """Chunks of one storage file (``compressed``: the whole file is zstd-compressed)."""
@@ -104,13 +107,13 @@ class _Bag:
             yield from self._read_db3(file, index, data)
 
     def _decompressed(self, file: Path) -> bytes:
+        """The storage file decompressed (at most zstd's ratio times its size)."""
         try:
             with open(file, "rb") as stream:
-                return zstandard.ZstdDecompressor().stream_reader(stream).read()
-        except (OSError, zstandard.ZstdError) as exc:
-            raise CorruptRecord(
-                file, NAME, f"zstd-compressed storage file does not decompress: {exc}"
-            ) from exc
+                size = os.fstat(stream.fileno()).st_size
+                return decompress_stream("zstd", stream, size, "zstd-compressed storage file")
+        except (OSError, ValueError) as exc:
+            raise CorruptRecord(file, NAME, f"storage file cannot be read: {exc}") from exc
 
     def _read_mcap(self, file: Path, index: int, data: bytes | None) -> Iterator[Chunk]:
         before = {key: channel.messages for key, channel in self.streams.channels.items()}
@@ -121,7 +124,10 @@ class _Bag:
                 yield from scan.chunks()
         except OSError as exc:
             raise CorruptRecord(file, NAME, f"cannot be read: {exc}") from exc
+        scan.note_unknown_channels()
         self.damage.extend(scan.damage)
+        self.lossy = self.lossy or scan.lossy
+        self.storage_announced.append(scan.announced())
         for key, channel in self.streams.channels.items():
             self.topic_counts[channel.topic] += channel.messages - before.get(key, 0)
 
@@ -144,31 +150,40 @@ class _Bag:
         except sqlite3.Error as exc:
             raise CorruptRecord(file, NAME, f"SQLite storage cannot be opened: {exc}") from exc
         read = 0
+        unknown: Counter[int] = Counter()
         try:
             topics = self._db3_topics(con, file, index)
+            self.storage_announced.append(_db3_counts(con, topics, index))
             cursor = con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp, id")
             for topic_id, timestamp, payload in cursor:
                 read += 1
                 key = (index, topic_id)
                 if key not in topics:
-                    raise sqlite3.DatabaseError(f"message of unknown topic id {topic_id}")
+                    unknown[topic_id] += 1
+                    continue
                 self.topic_counts[topics[key]] += 1
                 chunk = self.streams.add(key, int(timestamp), self._payload(payload))
                 if chunk is not None:
                     yield chunk
         except sqlite3.Error as exc:
+            self.lossy = True
             self.damage.append(
                 CorruptRecord(file, NAME, f"SQLite storage is damaged after {read} messages: {exc}")
             )
         finally:
             con.close()
+        if unknown:
+            self.lossy = True
+            ids = ", ".join(str(topic_id) for topic_id in sorted(unknown))
+            reason = f"{unknown.total()} messages of topic ids the storage does not declare ({ids}) skipped"
+            self.damage.append(CorruptRecord(file, NAME, reason))
 
     def _payload(self, payload: bytes) -> bytes:
-        if self.message_decompressor is None:
+        if not self.messages_compressed:
             return payload
         try:
-            return self.message_decompressor.decompress(payload)
-        except zstandard.ZstdError:
+            return decompress_stream("zstd", io.BytesIO(payload), len(payload), "compressed message")
+        except ValueError:
             return payload  # kept as stored; decoding fails and the message is kept raw with a notice
 
     def _db3_topics(self, con: sqlite3.Connection, file: Path, index: int) -> dict[tuple[int, int], str]:
@@ -197,23 +212,9 @@ class _Bag:
         return names
 
     def compare(self, info: dict[str, Any], meta: Path) -> None:
-        """Notice where metadata.yaml's message counts disagree with what the storage holds."""
-        listed: dict[str, int] = {}
-        for entry in info.get("topics_with_message_count") or []:
-            try:
-                listed[str(entry["topic_metadata"]["name"])] = int(entry["message_count"])
-            except (KeyError, TypeError, ValueError):
-                continue
-        differences = [
-            f"{topic}: {listed.get(topic, 0)} listed, {self.topic_counts.get(topic, 0)} stored"
-            for topic in sorted(set(listed) | set(self.topic_counts))
-            if listed.get(topic, 0) != self.topic_counts.get(topic, 0)
-        ]
-        total = info.get("message_count")
-        stored = sum(self.topic_counts.values())
-        if isinstance(total, int) and total != stored:
-            differences.insert(0, f"all topics: {total} listed, {stored} stored")
-        differences.extend(self._time_differences(info))
+        """Notice where metadata.yaml's starting time and duration disagree with the stored messages
+        (its message counts are checked by :meth:`announced`)."""
+        differences = self._time_differences(info)
         if differences:
             self.ctx.notices.append(
                 Notice(
@@ -223,6 +224,24 @@ class _Bag:
                     + "; ".join(differences),
                 )
             )
+
+    def announced(self, info: dict[str, Any] | None) -> Announced:
+        """The messages per topic the bag announces: metadata.yaml's ``topics_with_message_count``
+        (or its ``message_count``), or else the sum of what every storage file announces."""
+        listed = _metadata_counts(info) if info is not None else Announced()
+        if listed.known:
+            return listed
+        if not self.storage_announced or not all(a.known for a in self.storage_announced):
+            return Announced()
+        by_topic: Counter[str] = Counter()
+        for part in self.storage_announced:
+            by_topic.update(part.by_topic)
+        unattributed = sum(part.unattributed for part in self.storage_announced)
+        if any(part.total is not None and not part.by_topic for part in self.storage_announced):
+            return Announced(
+                "its storage files", total=sum(a.expected_total() or 0 for a in self.storage_announced)
+            )
+        return Announced("its storage files", dict(by_topic), unattributed=unattributed)
 
     def _time_differences(self, info: dict[str, Any]) -> list[str]:
         """Where metadata.yaml's starting time and duration (ns) disagree with the stored timestamps."""
@@ -240,6 +259,39 @@ class _Bag:
         if duration != last - first:
             out.append(f"duration {duration} ns listed, messages span {last - first} ns")
         return out
+
+
+def _metadata_counts(info: dict[str, Any]) -> Announced:
+    """The counts metadata.yaml lists: per topic, or else the total."""
+    listed: Counter[str] = Counter()
+    for entry in info.get("topics_with_message_count") or []:
+        try:
+            listed[str(entry["topic_metadata"]["name"])] += int(entry["message_count"])
+        except (KeyError, TypeError, ValueError):
+            continue
+    if listed:
+        return Announced(METADATA, dict(listed))
+    total = info.get("message_count")
+    return Announced(METADATA, total=total) if isinstance(total, int) and total >= 0 else Announced()
+
+
+def _db3_counts(con: sqlite3.Connection, topics: dict[tuple[int, int], str], index: int) -> Announced:
+    """Messages per topic as the SQLite storage counts them (nothing when it cannot count)."""
+    try:
+        rows = con.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall()
+    except sqlite3.Error:
+        return Announced()
+    by_topic: Counter[str] = Counter()
+    unattributed = 0
+    for topic_id, count in rows:
+        topic = topics.get((index, topic_id))
+        if topic is None:
+            unattributed += count
+        else:
+            by_topic[topic] += count
+    if not by_topic and not unattributed:
+        return Announced("its SQLite storage", total=0)
+    return Announced("its SQLite storage", dict(by_topic), unattributed=unattributed)
 
 
 def _storage_files(folder: Path, info: dict[str, Any], storage: str) -> tuple[list[Path], list[Path]]:
@@ -272,8 +324,7 @@ def _read_folder(folder: Path, ctx: ReadContext) -> Iterator[Chunk]:
         raise UnsupportedFile(folder, NAME, f"compression format {compression!r} is not supported (zstd)")
     files, extra = _storage_files(folder, info, storage)
     bag = _Bag(folder, ctx, storage)
-    if compression == "zstd" and mode == "message":
-        bag.message_decompressor = zstandard.ZstdDecompressor()
+    bag.messages_compressed = compression == "zstd" and mode == "message"
     if extra:
         names = ", ".join(p.name for p in extra)
         ctx.notices.append(
@@ -283,7 +334,7 @@ def _read_folder(folder: Path, ctx: ReadContext) -> Iterator[Chunk]:
         whole_file = compression == "zstd" and mode == "file" and file.suffix == ".zstd"
         yield from bag.read_file(file, index, whole_file)
     bag.compare(info, folder / METADATA)
-    bag.streams.settle(bag.damage)
+    bag.streams.settle(bag.damage, bag.announced(info), bag.lossy)
     yield from bag.streams.finish()
 
 
@@ -295,7 +346,7 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         return
     bag = _Bag(path, ctx, "sqlite3")
     yield from bag.read_file(path, 0, compressed=False)
-    bag.streams.settle(bag.damage)
+    bag.streams.settle(bag.damage, bag.announced(None), bag.lossy)
     yield from bag.streams.finish()
 
 

@@ -71,6 +71,7 @@ from ingest.model import (
     TIME_UNIX,
     UNIT_KEY,
     Chunk,
+    Loss,
     Notice,
     ReadContext,
     Reader,
@@ -110,8 +111,10 @@ class SegmentScan:
         size: file size, bytes.
         segments: number of segments whose lead-in is intact.
         good_end: byte offset up to which npTDMS may read (the file size, or a bad tag's offset).
-        bad_tag_at: offset of a lead-in whose tag is not ``TDSm``, else None.
+        bad_tag_at: offset of a lead-in whose tag is not ``TDSm`` (or whose size is damaged, see
+            :func:`check_segment_sizes`), else None.
         cut_at: offset of the last segment when the file ends inside it, else None.
+        damage: what is wrong with the lead-in at ``bad_tag_at``.
     """
 
     size: int
@@ -119,6 +122,7 @@ class SegmentScan:
     good_end: int
     bad_tag_at: int | None = None
     cut_at: int | None = None
+    damage: str = "has a bad tag"
 
 
 def scan_segments(path: Path) -> SegmentScan:
@@ -142,6 +146,49 @@ def scan_segments(path: Path) -> SegmentScan:
                 return SegmentScan(size, count, size, cut_at=pos)
             pos += LEAD_IN_BYTES + next_offset
     return SegmentScan(size, count, size)
+
+
+def layout_of(path: Path, scan: SegmentScan) -> list[Segment] | None:
+    """The segments up to ``scan.good_end`` with their layouts; None when the metadata uses something
+    :mod:`ingest.readers.tdms_layout` does not interpret (the checks that need it are then skipped)."""
+    try:
+        return read_segments(path, scan.good_end)
+    except LayoutError:
+        return None
+
+
+def check_segment_sizes(path: Path, scan: SegmentScan, segments: list[Segment] | None) -> SegmentScan:
+    """``scan``, or, when a segment's lead-in gives a raw data size that is not a whole number of its
+    chunks (a writer records whole chunks; a cut file keeps its size), the scan with that segment's
+    lead-in as the damage: the segments before it are kept. A damaged first segment raises
+    :class:`CorruptRecord` at its size."""
+    for segment in segments or ():
+        damage = _size_damage(segment)
+        if not damage:
+            continue
+        if segment.number == 1:
+            raise CorruptRecord(
+                path, NAME, f"the lead-in of segment 1 {damage}", offset=segment.position + 12
+            )
+        return SegmentScan(
+            scan.size, segment.number - 1, segment.position, bad_tag_at=segment.position, damage=damage
+        )
+    return scan
+
+
+def _size_damage(segment: Segment) -> str:
+    """Why the raw data size a segment's lead-in gives cannot be right ("" when it can)."""
+    declared, chunk = segment.declared_bytes, segment.chunk_bytes
+    if declared is None or not segment.metadata_complete:
+        return ""
+    if declared < 0:
+        return f"puts its raw data {-declared:,} bytes after the next segment: its offsets are damaged"
+    if chunk > 0 and declared % chunk:
+        return (
+            f"declares {declared:,} bytes of raw data, not a whole number of its {chunk:,}-byte chunks: "
+            "its size is damaged"
+        )
+    return ""
 
 
 class _BoundedFile(io.RawIOBase):
@@ -573,35 +620,165 @@ def _kept_rows(tdms: TdmsFile, plans: list[StreamPlan]) -> dict[str, int]:
     return kept
 
 
-def _cut_notice(path: Path, tdms: TdmsFile, recovery: Recovery, plans: list[StreamPlan]) -> Notice:
-    """One notice: the headline, then rows kept of rows promised, by channel (channels with equal
-    counts together, in file order)."""
+def _wf_samples(channel: Any) -> int:
+    """The channel's ``wf_samples`` property (samples of the waveform written), 0 when absent or bogus."""
+    value = channel.properties.get("wf_samples", 0)
+    return int(value) if isinstance(value, int | np.integer) and value > 0 else 0
+
+
+def announced_rows(tdms: TdmsFile, promised: dict[str, int], wf_samples: bool = True) -> dict[str, int]:
+    """Channel path -> rows the file announces: what its segments' headers promise (``promised``, else
+    npTDMS's count) or, with ``wf_samples`` (for a damaged file), the channel's ``wf_samples`` when that
+    is more (LabVIEW writes it per write, so it exceeds the segments' count only when segments are
+    missing; an intact file is not judged by it, a damaged property would make a loss up)."""
+    return {
+        ch.path: max(promised.get(ch.path, len(ch)), _wf_samples(ch) if wf_samples else 0)
+        for group in tdms.groups()
+        for ch in group.channels()
+        if not _unsupported(ch)
+    }
+
+
+def stream_losses(tdms: TdmsFile, plans: list[StreamPlan], announced: dict[str, int]) -> list[Loss]:
+    """One :class:`Loss` per output stream with fewer rows than its channels announce, then one per
+    channel left out for want of a complete value (``stream`` = ``group/channel``)."""
+    losses = []
     kept = _kept_rows(tdms, plans)
+    for plan in plans:
+        paths = [ch.path for ch in plan.channels]
+        if plan.time_base.time_channel is not None:
+            paths.append(tdms[plan.group][plan.time_base.time_channel].path)
+        expected = max(announced.get(p, 0) for p in paths)
+        if plan.time_base.length < expected:
+            losses.append(Loss("rows", plan.time_base.length, expected, plan.name))
+    for group in tdms.groups():
+        for ch in group.channels():
+            if ch.path not in kept and announced.get(ch.path, 0) > 0:
+                losses.append(Loss("rows", 0, announced[ch.path], f"{group.name}/{ch.name}"))
+    return losses
+
+
+def _wf_note(tdms: TdmsFile, promised: dict[str, int]) -> str:
+    """``; wf_samples announces 10000 rows`` when a channel's ``wf_samples`` is more than its segments."""
+    more = [
+        _wf_samples(ch)
+        for g in tdms.groups()
+        for ch in g.channels()
+        if _wf_samples(ch) > promised.get(ch.path, len(ch))
+    ]
+    return f"; wf_samples announces up to {max(more)} rows per channel" if more else ""
+
+
+def _cut_message(
+    tdms: TdmsFile, recovery: Recovery, plans: list[StreamPlan], announced: dict[str, int]
+) -> str:
+    """The headline, then rows kept of rows announced, by channel (channels with equal counts together,
+    in file order)."""
+    kept = _kept_rows(tdms, plans)
+    headline = recovery.headline + _wf_note(tdms, recovery.promised)
     classes: dict[tuple[int, int], list[str]] = {}
     for group in tdms.groups():
         for ch in group.channels():
-            promised = recovery.promised.get(ch.path, len(ch))
-            if _unsupported(ch) or promised == 0:
-                continue
-            classes.setdefault((kept.get(ch.path, 0), promised), []).append(f"{group.name}/{ch.name}")
+            expected = announced.get(ch.path, 0)
+            if expected:
+                classes.setdefault((kept.get(ch.path, 0), expected), []).append(f"{group.name}/{ch.name}")
+    if not classes or (not recovery.itemized and all(k == n for k, n in classes)):
+        return headline
     total_kept = sum(k * len(names) for (k, _), names in classes.items())
     total = sum(n * len(names) for (_, n), names in classes.items())
     channels = sum(len(names) for names in classes.values())
     detail = "; ".join(f"{k} of {n} rows of {_channel_list(names)}" for (k, n), names in classes.items())
-    if not classes or not recovery.itemized:
-        return Notice(path, NAME, recovery.headline)
     lost = f", {total - total_kept} lost" if total > total_kept else ""
-    message = f"{recovery.headline}: kept {total_kept} of {total} values of {channels} channels{lost}"
-    return Notice(path, NAME, f"{message}: {detail}")
+    return f"{headline}: kept {total_kept} of {total} values of {channels} channels{lost}: {detail}"
 
 
-def _bad_tag_notice(path: Path, scan: SegmentScan) -> Notice:
-    return Notice(
-        path,
-        NAME,
-        f"segment lead-in at byte {scan.bad_tag_at} has a bad tag: kept the {scan.segments} segments "
-        f"before it, lost the last {scan.size - (scan.bad_tag_at or 0)} bytes of the file",
+def _loss_notices(path: Path, message: str, losses: list[Loss], follow_up: str) -> list[Notice]:
+    """The summary notice (carrying the first loss), then one notice per further loss."""
+    first = Notice(path, NAME, message, losses[0] if losses else None)
+    return [first, *(Notice(path, NAME, f"{follow_up}: {loss.describe()}", loss) for loss in losses[1:])]
+
+
+def cut_notices(
+    path: Path, scan: SegmentScan, tdms: TdmsFile, recovery: Recovery, plans: list[StreamPlan]
+) -> list[Notice]:
+    """The notices of a file cut inside its last segment: rows kept of rows announced per stream; when
+    the lost segment's objects are unknown and nothing announces rows, the bytes kept."""
+    announced = announced_rows(tdms, recovery.promised)
+    losses = stream_losses(tdms, plans, announced)
+    if not losses and not recovery.itemized:
+        losses = [Loss("bytes", scan.cut_at or 0, None)]
+    message = _cut_message(tdms, recovery, plans, announced)
+    return _loss_notices(path, message, losses, "the file is cut short")
+
+
+def bad_tag_notices(path: Path, scan: SegmentScan, tdms: TdmsFile, plans: list[StreamPlan]) -> list[Notice]:
+    """The notices of a file with a bad segment tag: rows kept per stream of those the whole file's
+    segments announce (read past the bad tag when the rest of the file is a clean chain of segments),
+    else of those ``wf_samples`` announces, else the bytes kept."""
+    past = _counts_past_bad_tag(path, scan.size)
+    announced = announced_rows(tdms, past or {})
+    losses = stream_losses(tdms, plans, announced)
+    if not losses:
+        losses = [Loss("bytes", scan.bad_tag_at or 0, scan.size)]
+    counted = " (counted from the segments after it)" if past else ""
+    message = (
+        f"segment lead-in at byte {scan.bad_tag_at} {scan.damage}: kept the {scan.segments} segments "
+        f"before it, lost the last {scan.size - (scan.bad_tag_at or 0)} bytes of the file{counted}"
     )
+    return _loss_notices(path, message, losses, "after the damaged segment lead-in")
+
+
+def _lengths(tdms: TdmsFile) -> dict[str, int]:
+    """Channel path -> values npTDMS reads."""
+    return {ch.path: len(ch) for g in tdms.groups() for ch in g.channels()}
+
+
+def _segment_values(segments: list[Segment]) -> dict[str, int]:
+    """Object path -> values the segments' headers announce (whole segments)."""
+    counts: dict[str, int] = {}
+    for seg in segments:
+        _add(counts, seg.values_in(seg.declared_bytes or 0))
+    return counts
+
+
+def count_notices(
+    path: Path, tdms: TdmsFile, plans: list[StreamPlan], segments: list[Segment]
+) -> list[Notice]:
+    """For a file whose segments are all whole: a loss per stream that has fewer rows than its segments'
+    headers announce, and per object with values that npTDMS reads as no channel (a damaged path)."""
+    counts = _segment_values(segments)
+    channels = {ch.path for g in tdms.groups() for ch in g.channels()}
+    announced = announced_rows(tdms, {p: max(n, counts.get(p, 0)) for p, n in _lengths(tdms).items()}, False)
+    losses = stream_losses(tdms, plans, announced)
+    losses += [Loss("rows", 0, n, p) for p, n in counts.items() if n and p not in channels]
+    if not losses:
+        return []
+    message = f"the segments' headers announce more values than could be read: {losses[0].describe()}"
+    return _loss_notices(path, message, losses, "the segments' headers announce more")
+
+
+def _counts_past_bad_tag(path: Path, size: int) -> dict[str, int] | None:
+    """Channel path -> values the file's segments hold when read past a bad tag: only when every
+    segment after it is whole and the last ends exactly at the end of the file (else None)."""
+    try:
+        segments = read_segments(path, size, lenient_tags=True)
+    except LayoutError:
+        return None
+    last = segments[-1] if segments else None
+    if last is None or last.declared_bytes is None or last.data_start + last.declared_bytes != size:
+        return None
+    return _segment_values(segments)
+
+
+def _planned(path: Path, tdms: TdmsFile, recovery: Recovery | None, ctx: ReadContext) -> list[StreamPlan]:
+    """:func:`_plan_streams`; damaged channel properties (npTDMS builds the scaling from them) raise
+    :class:`CorruptRecord`."""
+    try:
+        return _plan_streams(path, tdms, recovery, ctx)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise CorruptRecord(
+            path, NAME, f"the channel properties are damaged: {type(exc).__name__}: {exc}"
+        ) from exc
 
 
 def _plan_streams(
@@ -673,18 +850,22 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         raise CorruptRecord(path, NAME, "file does not start with the TDMS segment tag 'TDSm'", offset=0)
     if scan.segments == 0:
         raise TruncatedFile(path, NAME, "file ends inside the first segment's lead-in", offset=scan.size)
+    segments = layout_of(path, scan)
+    scan = check_segment_sizes(path, scan, segments)
     tdms, view = _open(path, scan)
     warnings: list[str] = []
     try:
         recovery = recover_cut_segment(path, scan, tdms) if scan.cut_at is not None else None
-        plans = _plan_streams(path, tdms, recovery, ctx)
+        plans = _planned(path, tdms, recovery, ctx)
         if recovery is not None:
-            notice = _cut_notice(path, tdms, recovery, plans)
+            notices = cut_notices(path, scan, tdms, recovery, plans)
             if not plans:
-                raise TruncatedFile(path, NAME, f"no rows could be read: {notice.message}")
-            ctx.notices.append(notice)
+                raise TruncatedFile(path, NAME, f"no rows could be read: {notices[0].message}")
+            ctx.notices.extend(notices)
         if scan.bad_tag_at is not None:
-            ctx.notices.append(_bad_tag_notice(path, scan))
+            ctx.notices.extend(bad_tag_notices(path, scan, tdms, plans))
+        if recovery is None and scan.bad_tag_at is None and segments is not None:
+            ctx.notices.extend(count_notices(path, tdms, plans, segments))
         chunk_rows = max(1, int(ctx.chunk_rows))
         tails = recovery.tails if recovery else {}
         reading = _Reading(path, ctx, chunk_rows, _Progress.of(ctx, plans), tails, warnings)

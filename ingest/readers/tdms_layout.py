@@ -33,6 +33,7 @@ TOC_INTERLEAVED = 1 << 5
 TOC_BIG_ENDIAN = 1 << 6
 TOC_DAQMX = 1 << 7
 UNKNOWN_SIZE = 0xFFFF_FFFF_FFFF_FFFF
+VERSION_BYTES = {struct.pack(order + "i", v) for order in "<>" for v in (4712, 4713)}
 _NO_DATA = 0xFFFF_FFFF
 _SAME_AS_PREVIOUS = 0x0000_0000
 _DAQMX_FORMAT_CHANGING = 0x0000_1269
@@ -291,6 +292,11 @@ class _ObjectState:
         return objects
 
 
+def _versioned(head: bytes) -> bool:
+    """The lead-in carries a TDMS version number (4712 or 4713) in either byte order."""
+    return head[8:12] in VERSION_BYTES
+
+
 def _lead_in(head: bytes) -> tuple[int, int, int]:
     """(ToC mask, next segment offset, raw data offset) of a 28-byte lead-in."""
     (toc,) = struct.unpack_from("<i", head, 4)
@@ -299,10 +305,12 @@ def _lead_in(head: bytes) -> tuple[int, int, int]:
     return toc, next_offset, raw_offset
 
 
-def read_segments(path: Path, end: int) -> list[Segment]:
+def read_segments(path: Path, end: int, lenient_tags: bool = False) -> list[Segment]:
     """The segments of the first ``end`` bytes of ``path`` with their layouts (one read of the
     lead-in and one of the metadata per segment). The last segment may run past ``end``; a
-    lead-in cut short is not listed. Raises :class:`LayoutError` for metadata it cannot interpret."""
+    lead-in cut short is not listed. A lead-in whose tag is not ``TDSm`` ends the list, unless
+    ``lenient_tags`` (then a lead-in with a TDMS version number is read whatever its tag says).
+    Raises :class:`LayoutError` for metadata it cannot interpret."""
     segments: list[Segment] = []
     state = _ObjectState()
     pos = 0
@@ -310,7 +318,7 @@ def read_segments(path: Path, end: int) -> list[Segment]:
         while pos + LEAD_IN_BYTES <= end:
             handle.seek(pos)
             head = handle.read(LEAD_IN_BYTES)
-            if head[:4] != b"TDSm":
+            if head[:4] != b"TDSm" and not (lenient_tags and _versioned(head)):
                 break
             toc, next_offset, raw_offset = _lead_in(head)
             data_start = pos + LEAD_IN_BYTES + raw_offset

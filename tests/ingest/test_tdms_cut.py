@@ -167,7 +167,7 @@ def test_the_issue_file_cut_to_a_third(tmp_path: Path) -> None:
     _, ctx, streams = read_channels(tmp_path / f"daq-{cut}.tdms")
     assert streams["DAQ"].num_rows == 5000 and len(streams) == 2
     assert f"DAQ@{expected[3]}samples" in streams
-    (notice,) = ctx.notices
+    notice = ctx.notices[0]
     present, promised = cut - 28 - raw_offset, next_offset - raw_offset
     total = sum(expected)
     assert notice.message == (
@@ -281,7 +281,7 @@ def test_segment_without_metadata_and_unrecorded_size(tmp_path: Path) -> None:
     cut.write_bytes(bytes(unknown[: at + 28 + 400 * 8 + 50 * 4]))
     channels, ctx, _ = read_channels(cut)
     assert {k: len(c.values) for k, c in channels.items()} == {"DAQ/c0": 800, "DAQ/c1": 450, "DAQ/c2": 400}
-    (notice,) = ctx.notices
+    notice = ctx.notices[0]
     assert "segment 2 of 2 incomplete (3,400 of" in notice.message
     assert "the lead-in records no segment size" in notice.message
 
