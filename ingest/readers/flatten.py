@@ -700,7 +700,7 @@ class Streams:
         out = []
         for topic, kept in sorted(self.kept_by_topic().items()):
             last = self._last_time(topic)
-            detail = " (the file announces no message counts"
+            detail = " (no message count of the file is left to check against"
             detail += f"; last message read at {last} ns)" if last is not None else ")"
             out.append((Loss("messages", kept, None, stream_name(topic)), detail))
         return out

@@ -11,6 +11,13 @@ and truncated files are read up to their damage. Decoding by message / schema en
 - anything else (and schemaless messages): kept raw (``data``, ``schema_name``, ``message_encoding``).
 
 Rows: ``time_ns`` = log time, ``publish_time_ns`` = publish time (ns since the Unix epoch).
+
+Losses: the summary the footer points to is read first. Messages read per topic are checked against
+its Statistics record (or, without one, against the message indexes after every chunk): each topic
+that falls short is a notice with a counted :class:`~ingest.model.Loss`; a cut file, whose summary is
+gone, gets one per topic read with the count unknown. After a damaged record the scan goes on at the
+next chunk the summary indexes. Chunk sizes are bounded before decompressing (see
+:mod:`ingest.readers.decompress`).
 """
 
 from __future__ import annotations

@@ -5,6 +5,13 @@ data; chunks are uncompressed, bz2 or lz4), so unindexed, truncated or unsorted 
 their damage. Each connection carries its full message definition, turned into a rosbags type store
 (rosbags' Noetic types are the fallback for known type names). ``time_ns`` is the record time of each
 message (ns since the Unix epoch); several connections of one topic with one type share its stream.
+
+Losses: the index the bag header points to is read first. Messages read per topic are checked against
+its chunk info records (or, in a bag that was not closed, against the index data records after every
+chunk): each topic that falls short is a notice with a counted :class:`~ingest.model.Loss`; a cut bag,
+whose index is gone, gets one per topic read with the count unknown (none when every chunk the bag
+header announces was read). After a damaged record the scan goes on at the next chunk the index lists.
+Chunk sizes are bounded before decompressing (see :mod:`ingest.readers.decompress`).
 """
 
 from __future__ import annotations

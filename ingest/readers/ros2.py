@@ -4,9 +4,10 @@ One stream per topic over all storage files of the bag, one row per message, ``t
 receive timestamp rosbag2 stored (ns since the Unix epoch). Messages are CDR, decoded with the
 definitions the storage embeds (the ``message_definitions`` table of newer SQLite bags, the schemas of
 MCAP storage); rosbags' built-in ROS 2 types are the fallback for known type names (older bags carry
-no definition, and some carry wrong ones). ``metadata.yaml`` only says which files make the bag and
-how they are compressed: where its message counts disagree with the storage, the storage is trusted
-and a notice says so. A lone ``.db3`` file can be read too.
+no definition, and some carry wrong ones). ``metadata.yaml`` says which files make the bag, how they
+are compressed and how many messages each topic has: the storage is what is read (a notice says where
+its times disagree), and every topic with fewer messages than ``metadata.yaml`` lists (or, without
+counts there, than the storage files announce) is a counted loss. A lone ``.db3`` file can be read too.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ NAME = "ros2"
 METADATA = "metadata.yaml"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 _STORAGE_SUFFIXES = {"sqlite3": ".db3", "mcap": ".mcap"}
+_STORAGE_SOURCE = "its storage files"
 
 
 def _is_bag_folder(path: Path) -> bool:
@@ -93,7 +95,6 @@ class _Bag:
         self.damage: list[IngestError] = []
         self.mcap_decoders = McapDecoders()
         self.ros_decodings: dict[tuple[str, str, str], tuple[tuple[Decoding, ...], str]] = {}
-        self.topic_counts: Counter[str] = Counter()
         self.messages_compressed = False
         self.lossy = False
         self.storage_announced: list[Announced] = []
@@ -116,7 +117,6 @@ class _Bag:
             raise CorruptRecord(file, NAME, f"storage file cannot be read: {exc}") from exc
 
     def _read_mcap(self, file: Path, index: int, data: bytes | None) -> Iterator[Chunk]:
-        before = {key: channel.messages for key, channel in self.streams.channels.items()}
         try:
             with io.BytesIO(data) if data is not None else open(file, "rb") as source:
                 size = len(data) if data is not None else file.stat().st_size
@@ -128,8 +128,6 @@ class _Bag:
         self.damage.extend(scan.damage)
         self.lossy = self.lossy or scan.lossy
         self.storage_announced.append(scan.announced())
-        for key, channel in self.streams.channels.items():
-            self.topic_counts[channel.topic] += channel.messages - before.get(key, 0)
 
     def _decodings(self, typename: str, encoding: str, text: str) -> tuple[tuple[Decoding, ...], str]:
         key = (typename, encoding, text)
@@ -161,7 +159,6 @@ class _Bag:
                 if key not in topics:
                     unknown[topic_id] += 1
                     continue
-                self.topic_counts[topics[key]] += 1
                 chunk = self.streams.add(key, int(timestamp), self._payload(payload))
                 if chunk is not None:
                     yield chunk
@@ -229,19 +226,16 @@ class _Bag:
         """The messages per topic the bag announces: metadata.yaml's ``topics_with_message_count``
         (or its ``message_count``), or else the sum of what every storage file announces."""
         listed = _metadata_counts(info) if info is not None else Announced()
-        if listed.known:
+        parts = self.storage_announced
+        if listed.known or not parts or not all(part.known for part in parts):
             return listed
-        if not self.storage_announced or not all(a.known for a in self.storage_announced):
-            return Announced()
+        if any(not part.by_topic and part.total for part in parts):
+            return Announced(_STORAGE_SOURCE, total=sum(part.expected_total() or 0 for part in parts))
         by_topic: Counter[str] = Counter()
-        for part in self.storage_announced:
+        for part in parts:
             by_topic.update(part.by_topic)
-        unattributed = sum(part.unattributed for part in self.storage_announced)
-        if any(part.total is not None and not part.by_topic for part in self.storage_announced):
-            return Announced(
-                "its storage files", total=sum(a.expected_total() or 0 for a in self.storage_announced)
-            )
-        return Announced("its storage files", dict(by_topic), unattributed=unattributed)
+        unattributed = sum(part.unattributed for part in parts)
+        return Announced(_STORAGE_SOURCE, dict(by_topic), unattributed=unattributed)
 
     def _time_differences(self, info: dict[str, Any]) -> list[str]:
         """Where metadata.yaml's starting time and duration (ns) disagree with the stored timestamps."""
