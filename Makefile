@@ -34,7 +34,7 @@ demo: setup
 	@echo "report: $(DEMO_OUT)/reports/index.html   recordings: $(DEMO_OUT)/recordings/*.rrd"
 
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 bench: setup
 	$(BIN)/python -m benchmarks

@@ -89,7 +89,10 @@ def validate_wheel(out: Path, logdir: Path, run: str, wheel: str) -> WheelValida
     edge = np.maximum(np.abs(f.t_lead_ns - t.t_lead_ns), np.abs(f.t_trail_ns - t.t_trail_ns)) / sample_ns
     rolling = (t.speed_m_s > MIN_SPEED_M_S).to_numpy() & f.valid.to_numpy()
     length_err = np.abs(f.contact_length_m / t.contact_length_m - 1.0)[rolling] * 100.0
-    strong = rolling & (np.abs(t.fx_n) > FX_THRESHOLD_N).to_numpy()
+    # a revolution whose radial sensor saturated has no peak difference (NaN): not a disagreement
+    strong = (
+        rolling & (np.abs(t.fx_n) > FX_THRESHOLD_N).to_numpy() & np.isfinite(f.radial_peak_diff).to_numpy()
+    )
     agree = (np.sign(f.radial_peak_diff) == np.sign(t.fx_n))[strong]
     return WheelValidation(
         run=run,

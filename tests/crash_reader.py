@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import ctypes
 import os
+import shutil
+import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -47,3 +49,37 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
 
 
 READER = Reader(name="crash", suffixes=(".crash",), can_read=can_read, read=read, version="1")
+TESTS = Path(__file__).resolve().parent
+CRASH_MESSAGE = "bad.crash (crash reader): the reader crashed: its process was killed by signal SIGSEGV"
+
+
+def crash_log_folder(root: Path, tdms_folder: Path) -> Path:
+    """Three runs of real TDMS files (from ``tdms_folder``); ``run_b`` also holds ``bad.crash``,
+    which segfaults its reader."""
+    logs = root / "logs"
+    for run, name in (("run_a", "Digital_Input.tdms"), ("run_b", "raw1.tdms"), ("run_c", "raw1.tdms")):
+        (logs / run).mkdir(parents=True)
+        shutil.copy2(tdms_folder / name, logs / run / name)
+    (logs / "run_b" / "bad.crash").write_bytes(b"CRASH-SEGV")
+    return logs
+
+
+def crash_reader_environment() -> dict[str, str]:
+    """This environment with ``tests/`` on the path and this reader named in TIREPIPE_READERS."""
+    path = os.pathsep.join(filter(None, (str(TESTS), os.environ.get("PYTHONPATH"))))
+    return dict(os.environ, PYTHONPATH=path, TIREPIPE_READERS="crash_reader:READER")
+
+
+def assert_crash_quarantined(result: subprocess.CompletedProcess, out: Path, status: str) -> None:
+    """Exit 1 with the crash named once as the run's failure; the other runs went through."""
+    assert result.returncode == 1, result.stderr
+    assert CRASH_MESSAGE in result.stdout
+    assert "crash_reader.py line" in result.stdout  # the Python frame that was running
+    assert "Traceback" not in result.stderr + result.stdout
+    for run in ("run_a", "run_c"):
+        assert (out / "ingested" / f"run={run}").is_dir()
+        assert (out / "reports" / "runs" / f"{run}.html").is_file()
+    run_b = out / "ingested" / "run=run_b"  # the run's good file is kept, nothing of the crashed one
+    assert [p.name for p in run_b.glob("stream=*")] and not list(run_b.glob("stream=crash_test"))
+    line = next(line for line in status.splitlines() if "run_b" in line and "ingest" in line)
+    assert "quarantined" in line and "SIGSEGV" in line

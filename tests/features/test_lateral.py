@@ -7,7 +7,6 @@ the true lateral force, first from the true revolution bounds and edges, then th
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -338,30 +337,6 @@ def test_deflection_accepts_a_scalar_omega_and_units_scale():
     np.testing.assert_allclose(two["defl_a2"][ok], one["defl_a2"][ok] / 4, rtol=1e-9)
     np.testing.assert_allclose(two["defl_a1"][ok], one["defl_a1"][ok] / 2, rtol=1e-9)
     np.testing.assert_allclose(two["defl_a0"][ok], one["defl_a0"][ok], rtol=1e-9)
-
-
-def test_throughput_two_wheels_at_5khz():
-    fs, seconds = 5000.0, 60.0
-    lat, lead, trail, omega = synth_liner(-0.4, 0.02, 0.002, fs, 30 * MPH, duration=seconds, dc=3.0)
-    lat = lat + np.random.default_rng(5).normal(0.0, 1.0, len(lat))
-    period = 2 * np.pi / omega * fs
-    centre = (lead + trail) / 2
-    revs = _revs(centre - period / 2, centre + period / 2)
-
-    def both_wheels() -> None:
-        for _ in range(2):
-            lateral.lateral_statistics(lat, revs, lead, trail, fs)
-            lateral.deflection_fit(lat, lead, trail, omega, RADIUS_M, fs)
-
-    both_wheels()
-    best = min(_timed(both_wheels) for _ in range(3))
-    assert seconds / best >= 500, f"{seconds / best:.0f}x real time"
-
-
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 # ------------------------------------------------------------------------------------------

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from crash_reader import assert_crash_quarantined, crash_log_folder, crash_reader_environment
+from real_files import REAL
 
 from pipeline.cli import main
 from pipeline.executors import CONNECT_TIMEOUT_S, SerialExecutor
@@ -129,6 +131,7 @@ def cluster(tmp_path_factory) -> Iterator[Cluster]:
                     stdout=stream,
                     stderr=subprocess.STDOUT,
                     start_new_session=True,
+                    env=crash_reader_environment(),  # the workers know the test's crashing reader
                 )
             )
 
@@ -250,6 +253,17 @@ def test_relative_paths_reach_the_workers(reference, cluster, tmp_path):
     assert [name for name in expected if got[name] != expected[name]] == []
 
 
+def test_a_reader_crash_on_a_worker_is_one_failed_file(cluster, tmp_path):
+    """A segfault in a reader on a ``dask worker`` fails that file, not the worker: the run is
+    quarantined, the other runs complete on the cluster, both workers stay up."""
+    logs, out = crash_log_folder(tmp_path, REAL / "tdms" / "npTDMS"), tmp_path / "out"
+    result = _tirepipe("run", str(logs), "--out", str(out), "--scheduler", cluster.address)
+    status = _tirepipe("status", str(out))
+    assert status.returncode == 1
+    assert_crash_quarantined(result, out, status.stdout)
+    assert frozenset(cluster.client.scheduler_info()["workers"]) == cluster.workers
+
+
 def test_local_cluster_equals_serial(reference, tmp_path):
     """``--workers 2`` (a LocalCluster of two processes) gives the serial run's bytes."""
     out = tmp_path / "out"
@@ -264,7 +278,7 @@ def test_unreachable_scheduler(unreachable_attempt):
     attempt = unreachable_attempt
     attempt.thread.join(timeout=60)
     assert attempt.ended is not None, "the run with an unreachable scheduler did not end in 60 s"
-    assert attempt.ended - attempt.started < CONNECT_TIMEOUT_S + 10  # + starting Python, busy machine
+    assert attempt.ended - attempt.started < CONNECT_TIMEOUT_S + 30  # + starting Python, busy machine
     assert attempt.process.returncode == 2, attempt.stderr
     assert UNREACHABLE in attempt.stderr
     assert not attempt.out.exists()

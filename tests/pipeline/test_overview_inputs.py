@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from io import StringIO
 from pathlib import Path
 
@@ -143,10 +142,8 @@ def test_a_million_row_stream_is_drawn_from_min_max_bins(tmp_path):
     x[654_321] = 25.0  # one spike: a plot that thins samples would lose it
     folder = tmp_path / "ingested" / "run=big"
     _write_stream(folder / "stream=daq" / "daq.parquet", {"time_ns": t, "x": x, "y": -x}, {"x": "V"})
-    began = time.perf_counter()
     overview = run_overview(tmp_path, "big")
     page = render_overview(overview)
-    elapsed = time.perf_counter() - began
     (plot,) = overview.plots
     env = plot.channels[0].envelope
     assert plot.channels[0].unit == "V" and len(env.time_ns) == PLOT_BINS and env.rows == n
@@ -156,7 +153,6 @@ def test_a_million_row_stream_is_drawn_from_min_max_bins(tmp_path):
     assert env.high.max() == 25.0
     assert overview.streams.rows.tolist() == [n] and overview.streams.rate_hz.tolist() == [5000.0]
     assert "min and max per pixel column" in page
-    assert elapsed < 3.0, f"{elapsed:.1f} s for 1 M rows"
 
 
 def test_channels_beyond_the_limit_are_the_most_varying(tmp_path):

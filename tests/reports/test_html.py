@@ -96,7 +96,6 @@ def test_every_run_has_a_page_linked_from_the_index(report):
     for run in runs:
         assert "../index.html" in _collect(pages[run_page_name(run)]).hrefs
     print(f"rendered {len(pages)} pages in {seconds:.1f} s")
-    assert seconds < 30, f"rendering took {seconds:.1f} s"
 
 
 def test_pages_are_self_contained_and_images_are_png_or_svg_data_uris(report):

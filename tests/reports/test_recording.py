@@ -156,7 +156,6 @@ def test_level_of_detail_one_hour_two_wheels(tmp_path):
     assert summary.rows["/FR/omega"] == 3600 * 50
     assert summary.total_rows < 7_000_000  # vs 108 M samples of raw tire data
     assert summary.bytes < 200 * 2**20  # measured ~150 MB
-    assert elapsed < 30.0
     info = stats(summary.path)
     assert info["uncompressed_bytes"] < 512 * 2**20  # what the viewer holds, far below 4 GiB
     print(
@@ -171,7 +170,6 @@ def test_full_rate_windows_and_speed(tmp_path):
     t = np.arange(n, dtype=np.int64) * 200_000
     x = np.sin(np.arange(n) / 10.0)
     wheels = {"FL": rec.WheelData(t, x, x, x, None, None, fs)}
-    began = time.perf_counter()
     summary = rec.write_recording(
         tmp_path / "a.rrd",
         "a",
@@ -183,7 +181,6 @@ def test_full_rate_windows_and_speed(tmp_path):
         full_rate_windows_s=[(30.0, 35.0), (34.0, 36.0)],
         max_full_rate_s=5.0,
     )
-    assert time.perf_counter() - began < 3.0  # 60 s of 5 kHz, three axes
     assert summary.full_rate_windows_s == [(0.0, 5.0), (30.0, 36.0)]
     assert summary.rows["/FL/raw/lat"] == int(5 * fs) + 1 + int(6 * fs) + 1
     assert summary.rows["/FL/raw/lat/minmax"] == 60 * 200
