@@ -62,7 +62,7 @@ INVENTORY_COLUMNS = [
     "start_utc",
     "clock_offset_ns",
 ]
-SUMMARY_COLUMNS = ["run", "streams", "source_files", "duration_s", "families"]
+SUMMARY_COLUMNS = ["run", "streams", "source_files", "duration_s", "families", "data_lost"]
 
 
 # ------------------------------------------------------------------------------------ stream files
@@ -475,9 +475,15 @@ def ingest_notes_frame(notes: Sequence[StageNote]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=INGEST_NOTE_COLUMNS)
 
 
+def _lost_text(notes: Sequence[StageNote]) -> str:
+    """``"can.asc, daq.tdms"``: the files of a run that lost data at ingest (``""``: none)."""
+    return ", ".join(dict.fromkeys(n.file for n in notes if n.is_loss))
+
+
 def overview_summary(out: Path, runs: Sequence[str]) -> pd.DataFrame:
     """One row per run for the campaign page (:data:`SUMMARY_COLUMNS`): stream files, source files,
-    duration (s, first to last sample on the run clock) and the feature families (ran / skipped).
+    duration (s, first to last sample on the run clock), the feature families (ran / skipped) and
+    the files that lost data at ingest (the run's page counts it).
     Footers only: no data page is read."""
     rows = []
     for run in runs:
@@ -492,6 +498,7 @@ def overview_summary(out: Path, runs: Sequence[str]) -> pd.DataFrame:
                 "source_files": len({f.source_file for f in files}),
                 "duration_s": (max(lasts) - clock.t0_ns) / 1e9 if lasts else math.nan,
                 "families": families_text(read_families(out, run)),
+                "data_lost": _lost_text(read_notes_file(folder)),
             }
         )
     return pd.DataFrame(rows, columns=SUMMARY_COLUMNS)

@@ -367,10 +367,11 @@ def render_overview(ov: RunOverview) -> str:
 
 def render_run_summaries(summary: pd.DataFrame, link: Callable[[object], str | None]) -> str:
     """The campaign page's table of runs, one line each (``run``, ``streams``, ``source_files``,
-    ``duration_s``, ``families``), the run linked with ``link``."""
+    ``duration_s``, ``families``, ``data_lost``), the run linked with ``link``."""
     if summary.empty:
         return note("No ingested run.", warn=True)
     table = summary.reset_index(drop=True)
-    if "families" in table and not table["families"].astype(str).str.len().any():
-        table = table.drop(columns="families")  # no features stage output: the page says so above
+    for column in ("families", "data_lost"):  # no features stage output / no loss: left out
+        if column in table and not table[column].astype(str).str.len().any():
+            table = table.drop(columns=column)
     return scroll(frame_to_html(table, "runs", {"run": link}))

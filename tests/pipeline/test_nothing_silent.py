@@ -49,6 +49,8 @@ def test_a_loss_is_counted_in_summary_status_and_page(logs: Path, tmp_path: Path
     assert "up to date; recovered with loss: " + found[0] in line
     page = (out / "reports" / "runs" / "straight_30mph_30psi.html").read_text()
     assert "Ingest notes" in page and f"kept {kept} of {expected} rows" in page
+    index = (out / "reports" / "index.html").read_text()
+    assert "data_lost" in index and '<td class="text">daq.tdms</td>' in index
 
     code, printed = _run(capsys, "run", str(logs), "--out", str(out), "--workers", "1")
     assert code == 0 and "nothing to do" in printed and found[0] in printed  # still said, nothing redone
