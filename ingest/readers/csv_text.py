@@ -33,7 +33,12 @@ Time (``time_ns``, int64 ns):
   :class:`~ingest.errors.UnsupportedFile` says to set it.
 
 Numeric columns are int64 when every sampled value is an integer, else float64; others are strings.
-Rows with the wrong number of fields (a truncated last line) are dropped with a notice.
+
+Damage: rows with the wrong number of fields, rows that are not UTF-8 and rows with a value that is
+not a number in a numeric column (read as text and checked once a value fails to parse) are dropped;
+one notice carries the file's :class:`~ingest.model.Loss` in rows: kept of kept + dropped, or, when
+the last line is cut short (no newline at the end, too few fields), kept of an unknown total (a text
+file announces no count) with the time of the last row read.
 """
 
 from __future__ import annotations
@@ -60,6 +65,7 @@ from ingest.model import (
     TIME_UNIX,
     UNIT_KEY,
     Chunk,
+    Loss,
     Notice,
     ReadContext,
     Reader,
@@ -90,6 +96,8 @@ _CAN_PAYLOAD_NAMES = {"dlc", "len", "datalength", "databytes", "data", "d1", "by
 _NUMBER = re.compile(r"^[+-]?(\d+([.,]\d*)?|[.,]\d+)([eE][+-]?\d+)?$")
 _ISO = re.compile(r"^\d{4}-\d\d-\d\d[T ]\d\d:\d\d(:\d\d(\.\d+)?)?(Z|[+-]\d\d:?\d\d)?$")
 _UNIT = re.compile(r"^(.*?)\s*[\[(]([^\[\]()]*)[\])]\s*$")
+_LOOKS_INTEGER = r"^\s*[+-]?\d+\s*$"
+_LOOKS_FLOAT = r"^\s*[+-]?((\d+(\.\d*)?|\.\d+)(e[+-]?\d+)?|nan|inf|infinity)\s*$"
 _TIME_SCALE = {"s": 1e9, "sec": 1e9, "ms": 1e6, "us": 1e3, "µs": 1e3, "ns": 1.0}
 
 
@@ -168,9 +176,15 @@ def _lines_with_offsets(raw: bytes) -> list[tuple[int, str]]:
 
 
 def _choose_delimiter(lines: list[str]) -> str | None:
+    """The delimiter that splits the first data line into fields (> 1) and every other sampled line
+    into as many, or (10 lines or more) at least 90 % of them: a damaged row does not hide the layout
+    (it is dropped, counted, when the data are read)."""
     for delimiter in ("\t", ";", ","):
         counts = [len(line.split(delimiter)) for line in lines]
-        if counts and min(counts) > 1 and len(set(counts)) == 1 and _is_data(lines[0].split(delimiter)):
+        if not counts or counts[0] < 2 or not _is_data(lines[0].split(delimiter)):
+            continue
+        agree = sum(c == counts[0] for c in counts)
+        if agree == len(counts) or (len(counts) >= 10 and agree >= 0.9 * len(counts)):
             return delimiter
     counts1 = [line for line in lines if line.strip()]
     if counts1 and all(_is_value(line) for line in counts1):
@@ -219,6 +233,7 @@ def detect_layout(path: Path) -> Layout:
     if delimiter is None:
         raise UnsupportedFile(path, NAME, "cannot tell the field delimiter (comma, semicolon or tab)")
     n_fields = len(data_lines[0].split(delimiter))
+    data_lines = [ln for ln in data_lines if len(ln.split(delimiter)) == n_fields]
     before = [line for _off, line in body[:data_at]]
     header = before[-1].split(delimiter) if before else []
     units_row: list[str] = []
@@ -481,46 +496,201 @@ def read(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         raise UnsupportedFile(
             path, NAME, "no time column found: set sample_rate_hz in the [csv] section of the configuration"
         )
-    bad_rows: list[str] = []
-
-    def skip(row: pacsv.InvalidRow) -> str:
-        bad_rows.append(f"line {row.number}: {row.text[:60]!r}" if row.number else repr(row.text[:60]))
-        return "skip"
-
-    names = [*layout.names, "__trailer__"] if layout.drop_last else layout.names
-    block = int(min(max(layout.line_bytes * max(1, ctx.chunk_rows), 1 << 16), 1 << 28))
-    read_opts = pacsv.ReadOptions(column_names=names, block_size=block, use_threads=False)
-    parse_opts = pacsv.ParseOptions(delimiter=layout.delimiter, invalid_row_handler=skip)
+    dropped = _Dropped(_header_lines(path, layout.data_offset))
     clock = _Clock(layout, time_k, rate_hz)
     fields = None
     with path.open("rb") as handle:
-        source = _data_source(handle, layout.data_offset)
-        try:
-            reader = pacsv.open_csv(source, read_opts, parse_opts, _convert_options(layout, time_k))
-            for batch in reader:
-                if batch.num_rows == 0:
-                    continue
-                times = clock.times(batch, path)
-                if fields is None:
-                    fields = _fields(layout, time_k, batch)
-                arrays = [pa.array(times, pa.int64())] + [
-                    batch.column(name) for k, name in enumerate(layout.names) if k != time_k
-                ]
-                schema = pa.schema(fields, metadata={TIME_REFERENCE_KEY: clock.reference})
-                yield Chunk(path.stem, pa.Table.from_arrays(arrays, schema=schema))
-        except pa.ArrowInvalid as exc:
-            raise CorruptRecord(path, NAME, f"cannot parse the data: {exc}") from exc
-    if bad_rows:
-        ctx.notices.append(
-            Notice(
-                path, NAME, f"dropped {len(bad_rows)} rows with the wrong number of fields: {bad_rows[:3]}"
+        for batch in _batches(path, handle, layout, time_k, ctx, dropped):
+            if batch.num_rows == 0:
+                continue
+            times = clock.times(batch, path)
+            if fields is None:
+                fields = _fields(layout, time_k, batch)
+            arrays = [pa.array(times, pa.int64())] + [
+                batch.column(name) for k, name in enumerate(layout.names) if k != time_k
+            ]
+            schema = pa.schema(fields, metadata={TIME_REFERENCE_KEY: clock.reference})
+            dropped.kept += batch.num_rows
+            dropped.last_time_ns = int(times[-1])
+            yield Chunk(path.stem, pa.Table.from_arrays(arrays, schema=schema))
+    notice = dropped.notice(path, _cut_last_line(path, dropped.fields))
+    if notice is not None:
+        ctx.notices.append(notice)
+
+
+@dataclass
+class _Dropped:
+    """Rows of one text file that were left out, and the rows kept (for the file's :class:`Loss`).
+
+    Attributes:
+        header_lines: lines of the file before the data (to turn data row numbers into line numbers).
+        kept: rows read.
+        last_time_ns: ``time_ns`` of the last row read.
+        fields: (line number, text) of the rows with the wrong number of fields.
+        not_utf8: ``line N: bytes`` of the rows that are not UTF-8 (see :class:`_Utf8Lines`).
+        values: rows with a value that is not a number in a numeric column, and up to 3 examples.
+    """
+
+    header_lines: int
+    kept: int = 0
+    last_time_ns: int | None = None
+    fields: list[tuple[int, str]] = field(default_factory=list)
+    not_utf8: list[str] = field(default_factory=list)
+    values: int = 0
+    value_examples: list[str] = field(default_factory=list)
+
+    def wrong_fields(self, row: pacsv.InvalidRow) -> str:
+        """pyarrow's handler of a row with the wrong number of fields: keep its line, skip it."""
+        line = self.header_lines + row.number if row.number and row.number > 0 else 0
+        self.fields.append((line, row.text))
+        return "skip"
+
+    def notice(self, path: Path, cut_line: int | None) -> Notice | None:
+        """One notice with the file's loss: rows dropped are known (``expected`` = kept + dropped), a last
+        line cut short leaves how many rows followed unknown (``expected`` = None)."""
+        middle = [(n, t) for n, t in self.fields if n != cut_line or cut_line is None]
+        parts = []
+        if self.not_utf8:
+            parts.append(f"skipped {len(self.not_utf8)} rows that are not UTF-8 text: {self.not_utf8[:3]}")
+        if middle:
+            shown = [f"line {n}: {t[:60]!r}" if n else repr(t[:60]) for n, t in middle[:3]]
+            parts.append(f"dropped {len(middle)} rows with the wrong number of fields: {shown}")
+        if self.values:
+            parts.append(
+                f"dropped {self.values} rows with values that are not numbers: {self.value_examples}"
             )
-        )
-    if isinstance(source, _Utf8Lines) and source.dropped:
-        dropped = source.dropped
-        ctx.notices.append(
-            Notice(path, NAME, f"skipped {len(dropped)} rows that are not UTF-8 text: {dropped[:3]}")
-        )
+        if cut_line is not None:
+            text = next(t for n, t in self.fields if n == cut_line)
+            when = (
+                f"; the last row read is at time_ns {self.last_time_ns}"
+                if self.last_time_ns is not None
+                else ""
+            )
+            parts.append(
+                f"the last line {cut_line} is cut short ({text[:60]!r}: the wrong number of fields), "
+                f"dropped{when}"
+            )
+        if not parts:
+            return None
+        lost = len(self.not_utf8) + len(middle) + self.values
+        loss = Loss("rows", self.kept, None if cut_line is not None else self.kept + lost, path.stem)
+        return Notice(path, NAME, f"{'; '.join(parts)} ({loss.describe()})", loss)
+
+
+def _header_lines(path: Path, offset: int) -> int:
+    """Lines of the file before byte ``offset`` (the data start; within the 256 KB layout sample)."""
+    with path.open("rb") as handle:
+        return handle.read(offset).count(b"\n")
+
+
+def _cut_last_line(path: Path, wrong: list[tuple[int, str]]) -> int | None:
+    """The line number of the last line when it is cut short: the file does not end with a newline and
+    its last line is the last row with the wrong number of fields; else None."""
+    if not wrong:
+        return None
+    size = path.stat().st_size
+    with path.open("rb") as handle:
+        handle.seek(max(0, size - 4096))
+        tail = handle.read()
+    if not tail or tail.endswith(b"\n"):
+        return None
+    last = tail.rsplit(b"\n", 1)[-1].decode("utf-8", errors="replace").rstrip("\r")
+    line, text = wrong[-1]
+    return line if text.rstrip("\r") == last else None
+
+
+def _batches(
+    path: Path,
+    handle: io.BufferedIOBase,
+    layout: Layout,
+    time_k: int | None,
+    ctx: ReadContext,
+    dropped: _Dropped,
+) -> Iterator[pa.RecordBatch]:
+    """The typed record batches of the data. When a value does not parse (a damaged byte), the data are
+    read again as text from the start, the rows already given skipped, and from there each batch is
+    checked: rows with a value that is not a number in a numeric column are dropped and counted."""
+    names = [*layout.names, "__trailer__"] if layout.drop_last else layout.names
+    block = int(min(max(layout.line_bytes * max(1, ctx.chunk_rows), 1 << 16), 1 << 28))
+    read_opts = pacsv.ReadOptions(column_names=names, block_size=block, use_threads=False)
+    parse_opts = pacsv.ParseOptions(delimiter=layout.delimiter, invalid_row_handler=dropped.wrong_fields)
+    convert = _convert_options(layout, time_k)
+    given = 0
+    source = _data_source(handle, layout.data_offset)
+    try:
+        for batch in pacsv.open_csv(source, read_opts, parse_opts, convert):
+            given += batch.num_rows
+            yield batch
+        _keep_not_utf8(source, dropped)
+        return
+    except pa.ArrowInvalid as exc:
+        if "conversion error" not in str(exc):
+            raise CorruptRecord(path, NAME, f"cannot parse the data: {exc}") from exc
+    dropped.fields.clear()
+    source = _data_source(handle, layout.data_offset)
+    as_text = pacsv.ConvertOptions(
+        column_types={name: pa.string() for name in layout.names},
+        include_columns=layout.names,
+        strings_can_be_null=True,
+        quoted_strings_can_be_null=True,
+    )
+    try:
+        for batch in pacsv.open_csv(source, read_opts, parse_opts, as_text):
+            checked = _checked(batch, convert.column_types, layout.decimal_comma, dropped)
+            skip = min(given, checked.num_rows)
+            given -= skip
+            yield checked.slice(skip)
+    except pa.ArrowInvalid as exc:
+        raise CorruptRecord(path, NAME, f"cannot parse the data: {exc}") from exc
+    _keep_not_utf8(source, dropped)
+
+
+def _keep_not_utf8(source: io.BufferedIOBase | _Utf8Lines, dropped: _Dropped) -> None:
+    if isinstance(source, _Utf8Lines):
+        dropped.not_utf8 = list(source.dropped)
+
+
+def _checked(
+    batch: pa.RecordBatch, types: dict[str, pa.DataType], decimal_comma: bool, dropped: _Dropped
+) -> pa.RecordBatch:
+    """A text batch cast to ``types``, without the rows that have a value of a numeric column that is
+    not a number (counted in ``dropped``)."""
+    numeric = [n for n in batch.schema.names if n in types and types[n] != pa.string()]
+    masks = {name: _parses(batch.column(name), types[name], decimal_comma) for name in numeric}
+    good = np.logical_and.reduce([*masks.values(), np.ones(batch.num_rows, dtype=bool)])
+    bad = np.flatnonzero(~good)
+    for row in bad[: max(0, 3 - len(dropped.value_examples))]:
+        name = next(n for n, mask in masks.items() if not mask[row])
+        dropped.value_examples.append(f"{name}={batch.column(name)[int(row)].as_py()!r}"[:80])
+    dropped.values += len(bad)
+    kept = batch.filter(pa.array(good)) if len(bad) else batch
+    arrays = [
+        _cast(kept.column(n), types[n], decimal_comma) if n in numeric else kept.column(n)
+        for n in kept.schema.names
+    ]
+    return pa.RecordBatch.from_arrays(arrays, names=kept.schema.names)
+
+
+def _cast(column: pa.Array, type_: pa.DataType, decimal_comma: bool) -> pa.Array:
+    text = pc.replace_substring(column, ",", ".") if decimal_comma else column
+    return pc.cast(pc.utf8_trim_whitespace(text), type_)
+
+
+def _parses(column: pa.Array, type_: pa.DataType, decimal_comma: bool) -> np.ndarray:
+    """Per value: null, or text that casts to ``type_``. Values that do not look like a number of the
+    type (:data:`_LOOKS_INTEGER` / :data:`_LOOKS_FLOAT`) are each tried with pyarrow's cast; the others
+    are cast with the whole column."""
+    pattern = _LOOKS_INTEGER if pa.types.is_integer(type_) else _LOOKS_FLOAT
+    text = pc.replace_substring(column, ",", ".") if decimal_comma else column
+    looks = pc.fill_null(pc.match_substring_regex(text, pattern, ignore_case=True), True)
+    ok = np.asarray(looks.to_numpy(zero_copy_only=False), dtype=bool)
+    for k in np.flatnonzero(~ok):
+        try:
+            _cast(pa.array([column[int(k)].as_py()], pa.string()), type_, decimal_comma)
+            ok[k] = True
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+            pass
+    return ok
 
 
 def _fields(layout: Layout, time_k: int | None, batch: pa.RecordBatch) -> list[pa.Field]:

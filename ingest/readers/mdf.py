@@ -27,9 +27,19 @@ every bus in one stream per message, told apart by ``bus``), and the accounting 
 then each chunk of CAN frames decoded.
 
 Memory: asammdf reads one channel group at a time; chunks of ``ctx.chunk_rows`` rows are then
-yielded from it. Damage: a file asammdf cannot open raises :class:`~ingest.errors.TruncatedFile`
-(when the file is shorter than a block it links to says) or :class:`~ingest.errors.CorruptRecord`;
-groups that give fewer samples than their cycle count keep them, with a notice.
+yielded from it. Sizes from the file are checked before asammdf is given the file
+(:mod:`ingest.readers.mdf_layout`): a compressed block claiming more than its compression can give
+raises :class:`~ingest.errors.CorruptRecord` at its offset; asammdf is asked for no more records than
+the data bytes present hold; a channel whose bytes lie outside its group's records (asammdf would read
+past each record) is left out, or its group when it is the time or a CAN group.
+
+Damage: a file asammdf cannot open raises :class:`~ingest.errors.TruncatedFile` (when the file is
+shorter than a block it links to says) or :class:`~ingest.errors.CorruptRecord`. What is read is
+counted against what the file announces (:mod:`ingest.readers.mdf_accounting`): one
+:class:`~ingest.model.Loss` per stream that lost rows (``can_raw``: CAN frames of all bus-logging
+groups), per channel left out, or (channels not found) in record bytes. A group cut short keeps what
+asammdf reads; a group whose compressed blocks are damaged is read without them; a group that cannot
+be read at all is skipped with its loss while other groups give rows (else its error is raised).
 """
 
 from __future__ import annotations
@@ -70,7 +80,7 @@ from ingest.model import (
     Reader,
 )
 from ingest.readers.mdf_accounting import Announced, Announcer, Tally, damaged_blocks
-from ingest.readers.mdf_layout import read_layout
+from ingest.readers.mdf_layout import covered_bytes, read_layout
 from ingest.readers.sniff import starts_with
 
 NAME = "mdf"
@@ -481,6 +491,8 @@ class _FileReading:
         tally = self.can if kind else Tally("rows")
         table, reasons = self._table(index, kind, stream, announced)
         tally.add(table.num_rows if table is not None else 0, announced, reasons)
+        if table is not None:
+            self._unread_channels(group, table.num_rows, announced, tally)
         self.read_rows += table.num_rows if table is not None else 0
         if kind:
             self.can_groups.append(index)
@@ -501,8 +513,10 @@ class _FileReading:
         self.work.read_group(int(group.channel_group.cycles_nr))
         try:
             outside = _channels_outside_records(self.path, group, index) if self.mdf.version >= "4" else []
-            if outside and kind:
-                raise outside[0][1]
+            master = _master_index(group)
+            for j, error in outside:
+                if kind or j == master:  # no frames, no time without it
+                    raise error
             skip = frozenset(j for j, _ in outside)
             table, reasons = _read_group(
                 self.path,
@@ -519,6 +533,24 @@ class _FileReading:
             self._channel_loss(stream, group.channels[j].name, table.num_rows, announced, error)
         return table, reasons
 
+    def _unread_channels(self, group: Any, rows: int, announced: Announced, tally: Tally) -> None:
+        """Count the record bytes of channels the file lists (or, its channel list damaged, of the
+        whole record) that asammdf did not find, so not read."""
+        if announced.channel_bytes is None or group.channel_group.flags & v4c.FLAG_CG_VLSD:
+            return
+        read = _read_bytes(group)
+        broken = announced.broken_channel_link
+        listed = int(group.channel_group.samples_byte_nr) if broken is not None else announced.channel_bytes
+        if read >= listed:
+            return
+        why = (
+            f"the channel list is damaged after the channel at byte {broken:,} (its link to the next "
+            "channel leads nowhere)"
+            if broken is not None
+            else "channels the file lists were not found by asammdf"
+        )
+        tally.channels_lost(rows, read, listed, f"{why}: {read} of {listed} bytes of each record read")
+
     def _channel_loss(
         self, stream: str, channel: str, rows: int, announced: Announced, error: CorruptRecord
     ) -> None:
@@ -533,7 +565,7 @@ class _FileReading:
         if loss is not None:
             message = f"{what}: {loss.describe()}" + (f": {details}" if details else "")
             self.ctx.notices.append(Notice(self.path, NAME, message, loss))
-        elif tally.notes:
+        elif details:
             self.ctx.notices.append(Notice(self.path, NAME, f"{what} ({stream}): {details}"))
 
     def finish_groups(self) -> None:
@@ -544,6 +576,17 @@ class _FileReading:
             groups = ", ".join(str(i) for i in self.can_groups)
             what = f"CAN bus logging group{'s' if len(self.can_groups) > 1 else ''} {groups}"
             self._notice(what, CAN_RAW_STREAM, self.can)
+
+
+def _read_bytes(group: Any) -> int:
+    """Bytes of each record of ``group`` that lie in a channel asammdf found (within the record)."""
+    record_bytes = int(group.channel_group.samples_byte_nr)
+    ranges = [
+        (int(ch.byte_offset), int(ch.byte_offset) + (int(ch.bit_offset) + int(ch.bit_count) + 7) // 8)
+        for ch in group.channels
+        if ch.channel_type not in (v4c.CHANNEL_TYPE_VIRTUAL_MASTER, v4c.CHANNEL_TYPE_VIRTUAL)
+    ]
+    return covered_bytes(ranges, record_bytes)
 
 
 def _channels_outside_records(path: Path, group: Any, index: int) -> list[tuple[int, CorruptRecord]]:

@@ -18,7 +18,7 @@
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,10 @@ class Announced:
             own count is more (None: asammdf's count is within what the bytes hold).
         damage: what the file's own structure shows was lost ("" when it shows nothing).
         note: what is odd about the announcement without showing a loss (a count not used).
+        broken_channel_link: byte offset of the CN block after which the group's channel list is
+            damaged (the channels after it are lost), else None.
+        channel_bytes: bytes of each record in the channels the file's channel list gives (None:
+            unknown).
         vlsd: the group holds variable-length signal data of another group's channel (not a stream).
     """
 
@@ -54,6 +58,8 @@ class Announced:
     limit: int | None = None
     damage: str = ""
     note: str = ""
+    broken_channel_link: int | None = None
+    channel_bytes: int | None = None
     vlsd: bool = False
 
 
@@ -67,25 +73,37 @@ class Announcer:
 
     def group(self, cg_address: int, cycles: int) -> Announced:
         """The channel group whose CG block is at ``cg_address`` (``cycles``: asammdf's count)."""
-        found = self.layout.group_at(cg_address) if self.layout is not None else None
-        if found is None:
+        if self.layout is None:
             return Announced(cycles)
+        found = self.layout.group_at(cg_address)
+        if found is None:
+            note = f"its channel group block at byte {cg_address:,} cannot be walked: counted by asammdf"
+            return Announced(cycles, note=note)
         dg, cg = found
         if cg.vlsd:
             return Announced(None, vlsd=True)
         present = dg.capacity(cg, dg.present_bytes)
         limit = present if present is not None and cycles > present else None
         if self.layout is not None and self.layout.unfinalised_flags & FLAG_UNFIN_CG_COUNTER:
-            return self._from_bytes(dg, cg, limit)
-        return self._from_counter(dg, cg, limit)
+            announced = self._from_bytes(dg, cg, limit)
+        else:
+            announced = self._from_counter(dg, cg, limit)
+        return replace(announced, broken_channel_link=cg.broken_channel_link, channel_bytes=cg.channel_bytes)
 
     def _from_counter(self, dg: DataGroupLayout, cg: GroupCount, limit: int | None) -> Announced:
-        """The CG block's cycle count, unless the data blocks cannot hold that many records."""
+        """The CG block's cycle count, unless the data blocks cannot hold that many records (then what
+        they hold); in a sorted group whose data blocks hold more whole records than the count, those
+        records (asammdf reads only the count: the others are a loss)."""
         declared = dg.capacity(cg, dg.declared_bytes)
         if declared is not None and cg.cycles > declared:
-            held = declared if dg.sorted else self._scanned(dg, cg)
-            note = f"its cycle count {cg.cycles:,} is more than its {dg.declared_bytes:,} bytes of data hold"
-            return Announced(held, limit, note=f"{note}: counted by the data instead")
+            held = self._held(dg, cg)
+            odd = f"its cycle count {cg.cycles:,} is more than its {dg.declared_bytes:,} bytes of data hold"
+            if held is None:
+                return Announced(None, limit, f"{odd} in records of {cg.record_bytes:,} bytes: neither fits")
+            return Announced(held, limit, note=f"{odd}: counted by the data instead")
+        if dg.sorted and declared is not None and declared > cg.cycles:
+            more = f"its data blocks hold {declared:,} records, its cycle count says {cg.cycles:,}"
+            return Announced(declared, limit, f"{more} (asammdf reads no more than the count)")
         short = dg.declared_bytes is not None and dg.present_bytes < dg.declared_bytes
         damage = (
             f"the file holds {dg.present_bytes:,} of its {dg.declared_bytes:,} bytes of data" if short else ""
@@ -111,6 +129,16 @@ class Announcer:
         if scan.counts.get(cg.record_id, 0) or not any(scan.counts.values()):
             return Announced(None, limit, _stopped(scan))
         return Announced(None, limit)
+
+    def _held(self, dg: DataGroupLayout, cg: GroupCount) -> int | None:
+        """The records the data blocks hold: whole records of a sorted group (None when the data size
+        is no whole number of them: the record size is damaged too), the walk's count of an unsorted
+        one (None when the walk stops short)."""
+        if not dg.sorted:
+            return self._scanned(dg, cg)
+        per_record = cg.record_bytes
+        declared = dg.declared_bytes or 0
+        return declared // per_record if per_record and declared % per_record == 0 else None
 
     def _scanned(self, dg: DataGroupLayout, cg: GroupCount) -> int | None:
         scan = self._scan(dg)
@@ -174,6 +202,7 @@ class Tally:
     expected: int | None = 0
     reasons: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    bytes_unread: tuple[int, int] | None = None
 
     def add(self, kept: int, announced: Announced, reasons: list[str]) -> None:
         """One channel group read: ``kept`` records of those ``announced``; ``reasons``: damage met."""
@@ -187,12 +216,22 @@ class Tally:
         _extend(self.notes, [announced.note])
 
     def loss(self, stream: str) -> Loss | None:
-        """The stream's loss: fewer kept than announced, or (no count announced) damage shown."""
+        """The stream's loss: fewer kept than announced, or (no count announced) damage shown; with all
+        of them kept, the record bytes in no channel read when the channel list is damaged."""
         if self.expected is not None and self.kept < self.expected:
             return Loss(self.unit, self.kept, self.expected, stream)
         if self.expected is None and self.reasons:
             return Loss(self.unit, self.kept, None, stream)
-        return None
+        kept, total = self.bytes_unread or (0, 0)
+        return Loss("bytes", kept, total, stream) if kept < total else None
+
+    def channels_lost(self, records: int, read: int, listed: int, reason: str) -> None:
+        """Channels of a group were not read: of each of its ``records`` records, ``read`` bytes lie in
+        channels that were read, ``listed`` in those the file lists (or in the record, when the list
+        is damaged)."""
+        kept, total = self.bytes_unread or (0, 0)
+        self.bytes_unread = (kept + records * read, total + records * listed)
+        _extend(self.reasons, [reason])
 
 
 def _extend(texts: list[str], more: list[str]) -> None:

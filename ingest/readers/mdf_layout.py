@@ -19,6 +19,7 @@ bytes of their data group unknown (None).
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +34,11 @@ _COMMON = struct.Struct("<4s4xQQ")
 _DG_DATA = struct.Struct("<B")
 _CG_DATA = struct.Struct("<QQHH4xII")
 _DZ_DATA = struct.Struct("<2sBBIQQ")
+_CN_DATA = struct.Struct("<BBBBII")
+_CA_DATA = struct.Struct("<BBHI")
+_CA_DATA_BYTES = 16  # type, storage, dimensions, flags, byte offset base, invalidation bit base
+_CA_IN_RECORD = 0  # storage "CN template": the elements lie in the channel's record
+_VIRTUAL_CHANNELS = (3, 6)  # virtual master, virtual data: no bytes in the record
 _DL_DATA = struct.Struct("<B3xI")
 FLAG_UNFIN_CG_COUNTER = 0x1
 FLAG_UNFIN_LAST_DT_LENGTH = 0x4
@@ -59,6 +65,10 @@ class GroupCount:
         record_bytes: bytes of one record without the record id (data + invalidation bytes); 0 for a
             VLSD group (its records are a 4-byte length and that many bytes).
         vlsd: True for a variable-length signal data group.
+        broken_channel_link: byte offset of a CN block whose link to the next channel points outside
+            the file or to no CN block (the channels after it cannot be found), else None.
+        channel_bytes: bytes of each record that lie in the channels its channel list gives (their
+            byte offset, bit offset and bit count; the union, within the record's data bytes).
     """
 
     address: int
@@ -66,6 +76,8 @@ class GroupCount:
     cycles: int
     record_bytes: int
     vlsd: bool
+    broken_channel_link: int | None = None
+    channel_bytes: int = 0
 
 
 @dataclass(frozen=True)
@@ -143,10 +155,12 @@ class _Walker:
         links = list(struct.unpack(f"<{link_count}Q", self.handle.read(8 * link_count)))
         return block_id, length, links
 
-    def data(self, address: int, links: int, fmt: struct.Struct) -> tuple | None:
-        """The fixed data fields of the block at ``address`` after its ``links`` links."""
-        start = address + HEADER_BYTES + 8 * links
-        if start + fmt.size > self.size:
+    def data(self, address: int, head: tuple[bytes, int, list[int]], fmt: struct.Struct) -> tuple | None:
+        """The fixed data fields of the block at ``address`` (``head``: its header) after its links;
+        None when they do not lie within the block's own length and the file."""
+        _block_id, length, links = head
+        start = address + HEADER_BYTES + 8 * len(links)
+        if start + fmt.size > min(self.size, address + length):
             return None
         self.handle.seek(start)
         return fmt.unpack(self.handle.read(fmt.size))
@@ -213,7 +227,7 @@ def _data_group(walker: _Walker, address: int, flags: int) -> tuple[DataGroupLay
     head = walker.header(address)
     if head is None or head[0] != b"##DG" or len(head[2]) < 3:
         return None
-    fields = walker.data(address, len(head[2]), _DG_DATA)
+    fields = walker.data(address, head, _DG_DATA)
     if fields is None:
         return None
     next_dg, first_cg, data_address = head[2][:3]
@@ -239,13 +253,79 @@ def _channel_group(walker: _Walker, address: int) -> tuple[GroupCount, int] | No
     head = walker.header(address)
     if head is None or head[0] != b"##CG" or not head[2]:
         return None
-    fields = walker.data(address, len(head[2]), _CG_DATA)
+    fields = walker.data(address, head, _CG_DATA)
     if fields is None:
         return None
     record_id, cycles, cg_flags, _separator, data_bytes, inval_bytes = fields
     vlsd = bool(cg_flags & FLAG_CG_VLSD)
     record_bytes = 0 if vlsd else data_bytes + inval_bytes
-    return GroupCount(address, record_id, cycles, record_bytes, vlsd), head[2][0]
+    listed = len(head[2]) > 1 and not vlsd
+    broken, ranges = _channel_list(walker, head[2][1], data_bytes) if listed else (None, [])
+    covered = covered_bytes(ranges, data_bytes)
+    group = GroupCount(address, record_id, cycles, record_bytes, vlsd, broken, covered)
+    return group, head[2][0]
+
+
+def _channel_list(walker: _Walker, first: int, data_bytes: int) -> tuple[int | None, list[tuple[int, int]]]:
+    """Walk the channel list from ``first``: the CN block whose next link is damaged (else None), and
+    the byte range in the record of each channel that has bytes there (not virtual). The array blocks
+    of the channels are checked (:func:`_check_array`)."""
+    previous, address, ranges = None, first, []
+    while address:
+        head = walker.header(address) if address not in walker.visited else None
+        if head is None or head[0] != b"##CN" or not head[2]:
+            return previous, ranges
+        walker.visited.add(address)
+        fields = walker.data(address, head, _CN_DATA)
+        if fields is not None and fields[0] not in _VIRTUAL_CHANNELS:
+            _type, _sync, _data_type, bit_offset, byte_offset, bit_count = fields
+            ranges.append((byte_offset, byte_offset + (bit_offset + bit_count + 7) // 8))
+        if len(head[2]) > 1 and head[2][1]:
+            _check_array(walker, head[2][1], data_bytes)
+        previous, address = address, head[2][0]
+    return None, ranges
+
+
+def _check_array(walker: _Walker, address: int, data_bytes: int) -> None:
+    """A channel's composition, when it is an array (CA block, nested CAs through their own composition
+    link): its elements, the product of its dimension sizes, must fit the file (asammdf builds one
+    channel object per element when it opens the file): in the record (``data_bytes``, one byte each at
+    least) for an array stored in the record, one block each otherwise. Raises CorruptRecord."""
+    while address and address not in walker.visited:
+        head = walker.header(address)
+        if head is None or head[0] != b"##CA":
+            return
+        walker.visited.add(address)
+        fields = walker.data(address, head, _CA_DATA)
+        if fields is None:
+            return
+        _type, storage, ndim, _flags = fields
+        start = address + HEADER_BYTES + 8 * len(head[2]) + _CA_DATA_BYTES
+        if start + 8 * ndim > min(walker.size, address + head[1]):
+            raise CorruptRecord(walker.path, NAME, f"CA block: {ndim} dimensions run past the block", address)
+        walker.handle.seek(start)
+        dims = struct.unpack(f"<{ndim}Q", walker.handle.read(8 * ndim))
+        elements = math.prod(dims)
+        room = data_bytes if storage == _CA_IN_RECORD else walker.size // HEADER_BYTES
+        if elements > room:
+            raise CorruptRecord(
+                walker.path,
+                NAME,
+                f"CA block: array dimensions {list(dims)} give {elements:,} elements, more than the "
+                f"{'record' if storage == _CA_IN_RECORD else 'file'} has room for ({room:,})",
+                offset=address,
+            )
+        address = head[2][0] if head[2] else 0
+
+
+def covered_bytes(ranges: list[tuple[int, int]], record_bytes: int) -> int:
+    """Bytes of ``[0, record_bytes)`` that lie in at least one of the ``[start, end)`` ranges."""
+    covered, reach = 0, 0
+    for start, end in sorted((max(0, a), min(b, record_bytes)) for a, b in ranges):
+        if end > max(start, reach):
+            covered += end - max(start, reach)
+            reach = end
+    return covered
 
 
 def _data_blocks(walker: _Walker, address: int, counted: _Bytes, flags: int) -> None:
@@ -263,7 +343,7 @@ def _data_blocks(walker: _Walker, address: int, counted: _Bytes, flags: int) -> 
     elif block_id == b"##DZ":
         _zipped_block(walker, address, length, counted)
     elif block_id == b"##DL":
-        _data_list(walker, address, links, counted, flags)
+        _data_list(walker, address, head, counted, flags)
     elif block_id == b"##HL" and links:
         _data_blocks(walker, links[0], counted, flags)
     else:
@@ -283,7 +363,7 @@ def _plain_block(walker: _Walker, address: int, length: int, counted: _Bytes, fl
 
 def _zipped_block(walker: _Walker, address: int, length: int, counted: _Bytes) -> None:
     """A DZ block: its uncompressed size, checked against its compressed size before any use."""
-    fields = walker.data(address, 0, _DZ_DATA)
+    fields = walker.data(address, (b"##DZ", length, []), _DZ_DATA)
     if fields is None:
         counted.add(None, 0)
         return
@@ -310,10 +390,13 @@ def _zipped_block(walker: _Walker, address: int, length: int, counted: _Bytes) -
     counted.add(original, original if data_start + zipped <= walker.size else 0)
 
 
-def _data_list(walker: _Walker, address: int, links: list[int], counted: _Bytes, flags: int) -> None:
-    """A DL block and the lists after it: the data blocks each one lists."""
+def _data_list(
+    walker: _Walker, address: int, head: tuple[bytes, int, list[int]], counted: _Bytes, flags: int
+) -> None:
+    """A DL block (``head``: its header) and the lists after it: the data blocks each one lists."""
     while True:
-        fields = walker.data(address, len(links), _DL_DATA)
+        links = head[2]
+        fields = walker.data(address, head, _DL_DATA)
         if fields is None or not links:
             counted.add(None, 0)
             return
@@ -333,11 +416,11 @@ def _data_list(walker: _Walker, address: int, links: list[int], counted: _Bytes,
         address = links[0]
         if not address or not walker.first_visit(address):
             return
-        head = walker.header(address)
-        if head is None or head[0] != b"##DL":
+        found = walker.header(address)
+        if found is None or found[0] != b"##DL":
             counted.add(None, 0)
             return
-        links = head[2]
+        head = found
 
 
 @dataclass(frozen=True)

@@ -33,12 +33,23 @@ interleaved and DAQmx data the complete rows. What lies whole is worked out from
 lead-in and metadata (:mod:`ingest.readers.tdms_layout`) and checked against what npTDMS reads (the
 smaller of the two is kept). Channels of a time base that end up with different lengths are split by
 length as above (the channels of a stream always share their rows), a channel with no complete value
-is left out, and one :class:`~ingest.model.Notice` gives, per channel, the rows kept of the rows the
-headers promise; a cut file with no complete value raises :class:`~ingest.errors.TruncatedFile`. A bad
+is left out; a cut file with no complete value raises :class:`~ingest.errors.TruncatedFile`. A bad
 segment tag (lead-in) at byte 0 raises :class:`~ingest.errors.CorruptRecord` with the offset, a bad
-tag further on keeps the segments before it (with a notice); metadata npTDMS cannot parse raises
-:class:`~ingest.errors.CorruptRecord`. Progress: :meth:`~ingest.model.ReadContext.report_progress`
-with the bytes of raw data read of those to read, every percent or so.
+tag further on keeps the segments before it; so does a lead-in whose raw data size is no whole number
+of its chunks (a damaged size: the segments after it would be read as its data), at segment 1 a
+:class:`~ingest.errors.CorruptRecord`. Metadata npTDMS cannot parse or channel properties it cannot
+build a scaling from raise :class:`~ingest.errors.CorruptRecord`.
+
+Losses (:class:`~ingest.model.Loss`, unit ``rows``): one per stream with fewer rows than announced and
+one per channel left out (``stream`` = ``group/channel``), the first carried by the notice that says
+what happened. Announced is, for a cut file, what the segments' headers promise, or the channels'
+``wf_samples`` when that is more (LabVIEW writes it per write; more than the segments hold only when
+segments are missing: the 50 % cut of a two-segment file is counted against the whole file); after a
+bad tag, what all segments announce when the rest of the file is a clean chain of segments (else
+``wf_samples``, else the bytes kept); for an intact file, the segments' headers (values npTDMS files
+under no channel, e.g. a damaged object path, are lost). A channel of an unsupported data type is a
+loss of its values. Progress: :meth:`~ingest.model.ReadContext.report_progress` with the bytes of raw
+data read of those to read, every percent or so.
 """
 
 from __future__ import annotations
@@ -790,17 +801,21 @@ def _plan_streams(
     rate_hz = ctx.options.get("tdms", {}).get("sample_rate_hz")
     plans: list[StreamPlan] = []
     for group in tdms.groups():
-        unsupported = [ch.name for ch in group.channels() if _unsupported(ch)]
-        if unsupported:
-            ctx.notices.append(
-                Notice(
-                    path,
-                    NAME,
-                    f"group {group.name!r}: skipped channels of unsupported data type {unsupported}",
-                )
-            )
+        ctx.notices.extend(
+            _unsupported_notice(path, group, ch, rows) for ch in group.channels() if _unsupported(ch)
+        )
         plans.extend(plan_group(group, rows, promised, rate_hz))
     return plans
+
+
+def _unsupported_notice(path: Path, group: Any, channel: Any, rows: dict[str, int]) -> Notice:
+    """A channel of a data type with no Arrow counterpart is left out: its values are a loss."""
+    values = rows.get(channel.path, len(channel))
+    loss = Loss("rows", 0, values, f"{group.name}/{channel.name}") if values else None
+    message = (
+        f"group {group.name!r}: skipped channel {channel.name!r} of unsupported data type {channel.dtype}"
+    )
+    return Notice(path, NAME, message + (f": {loss.describe()}" if loss else ""), loss)
 
 
 @dataclass

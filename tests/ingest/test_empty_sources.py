@@ -89,7 +89,8 @@ def test_a_loss_the_reader_noted_makes_an_empty_file_fail(tmp_path: Path) -> Non
     assert status["di.tdms"].status == "failed"
     assert status["di.tdms"].error == (
         f"{run / 'di.tdms'} (tdms reader): no rows could be read: segment lead-in at byte 1045 has a bad "
-        "tag: kept the 3 segments before it, lost the last 22774 bytes of the file"
+        "tag: kept the 3 segments before it, lost the last 22774 bytes of the file (counted from the "
+        "segments after it)"
     )
     assert not [n for n in result.notices if n.path.name == "di.tdms"]
 
