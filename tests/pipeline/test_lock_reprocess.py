@@ -252,7 +252,8 @@ def test_status_after_corrupt_input(corrupt, capsys):
 def test_progress_lines(corrupt):
     """With stderr not a terminal, every finished item prints ``[stage i/n] item: what``."""
     _, result = corrupt
-    lines = [m for m in map(PROGRESS_LINE.match, result.stderr.splitlines()) if m]
+    finished = [line for line in result.stderr.splitlines() if not line.endswith("%")]  # not "file NN%"
+    lines = [m for m in map(PROGRESS_LINE.match, finished) if m]
     for stage in ("ingest", "features"):
         found = [m for m in lines if m.group(1) == stage]
         assert sorted(m.group(4) for m in found) == list(RUNS)
