@@ -291,6 +291,14 @@ _idle: list[ReaderProcess] = []
 _idle_lock = threading.Lock()
 
 
+def prestart() -> None:
+    """Start a child now if this process has no idle one, so that its interpreter starts (about a
+    second: numpy, pyarrow and the reader libraries) while this process looks at the run's files."""
+    with _idle_lock:
+        if not _idle:
+            _idle.append(ReaderProcess())
+
+
 def read_isolated(request: ReadRequest, progress: Callable[[float], None] | None = None) -> ReadResult:
     """Read ``request`` in a child process (an idle one of this process, or a new one); a child that
     crashed is not reused. Thread-safe: each thread reading at the same time gets its own child."""

@@ -20,7 +20,7 @@ from ingest.model import (
     Notice,
     ReadContext,
 )
-from ingest.reader_process import ReadRequest, ReadResult, read_isolated
+from ingest.reader_process import ReadRequest, ReadResult, prestart, read_isolated
 from ingest.registry import READERS_ENV, SIDE_FILE_SUFFIXES, reader_for, run_entries
 from ingest.writer import SourceInfo, file_sha256, stamp_schema, stream_name, write_table
 
@@ -87,6 +87,8 @@ def ingest_run_files(
     result = RunIngest(run_id, dbc_files=dbcs)
     if not any(p.suffix.lower() not in SIDE_FILE_SUFFIXES for p in entries):
         result.notices.append(Notice(run_dir, "ingest", NO_LOG_FILES))
+    else:
+        prestart()  # its start overlaps with choosing the readers and hashing the first file
     for path in entries:
         relative = path.name if path == run_dir else str(path.relative_to(run_dir))
         if path.suffix.lower() in SIDE_FILE_SUFFIXES:
