@@ -17,7 +17,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from ingest.model import Notice
+from ingest.model import Loss, Notice
 
 NOTES_FILE = "_notes.json"
 
@@ -47,13 +47,12 @@ class StageNote:
         return bool(self.unit)
 
     def count_text(self) -> str:
-        """``"kept 4796 of 10000 rows of stream daq"``; ``""`` for a note without loss."""
+        """``"kept 4796 of 10000 rows of stream daq"`` (:meth:`ingest.model.Loss.describe`); ``""``
+        for a note without loss."""
         if not self.is_loss:
             return ""
-        of = f" of stream {self.stream}" if self.stream else ""
-        if self.expected < 0:
-            return f"kept {self.kept} {self.unit}{of}, how many more is unknown"
-        return f"kept {self.kept} of {self.expected} {self.unit}{of}"
+        expected = None if self.expected < 0 else self.expected
+        return Loss(self.unit, self.kept, expected, self.stream).describe()
 
     def loss_text(self) -> str:
         """``"daq.tdms: kept 4796 of 10000 rows of stream daq"``; ``""`` for a note without loss."""
