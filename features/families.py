@@ -5,10 +5,10 @@ The features stage runs, per run (and wheel), every family whose roles the run h
 
 from __future__ import annotations
 
-from features import tire
+from features import tire, wheel_speed
 from features.family import Family
 
-FAMILIES: tuple[Family, ...] = (tire.FAMILY,)
+FAMILIES: tuple[Family, ...] = (tire.FAMILY, wheel_speed.FAMILY)
 
 
 def family_tables() -> tuple[str, ...]:

@@ -104,7 +104,9 @@ class FamilyContext:
     ``radius_m``: wheel -> nominal radius, m; ``clip_m_s2``: wheel -> axis -> the ADC full scale in
     m/s^2 (None: unknown); ``mains_hz``: the DAQ's mains hum, Hz; ``noise``: the roles of the
     campaign's standstill record, for SNRs (None: there is none); ``progress(what, fraction)``:
-    told how far a long computation is (None: nobody listens).
+    told how far a long computation is (None: nobody listens); ``vehicle``: ``[vehicle]`` of
+    campaign.toml (lengths m, mass kg); ``family_params``: a family's own section (``[wheel_speed]``)
+    by family name.
     """
 
     params: FeatureParams = field(default_factory=FeatureParams)
@@ -113,6 +115,8 @@ class FamilyContext:
     mains_hz: float | None = None
     noise: RoleData | None = None
     progress: Callable[[str, float], None] | None = None
+    vehicle: Mapping[str, float | str] = field(default_factory=dict)
+    family_params: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
 
 Compute = Callable[[RoleData, str, FamilyContext], dict[str, pa.Table]]

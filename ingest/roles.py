@@ -87,6 +87,7 @@ CATALOGUE: tuple[RoleKind, ...] = (
     RoleKind("vehicle", "yaw_rate", "rad/s", "yaw rate, + turning left"),
     RoleKind("vehicle", "steer_angle", "rad", "steering-wheel angle, + to the left"),
     RoleKind("vehicle", "engine_torque", "N*m", "engine torque"),
+    RoleKind("vehicle", "engine_speed", "rad/s", "engine (crankshaft) speed"),
     RoleKind("vehicle", "brake_pressure", "Pa", "brake line pressure"),
 )
 

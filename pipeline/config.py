@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import fnmatch
 import math
 import re
 import tomllib
@@ -22,6 +23,8 @@ from typing import Any
 
 from datasets.maneuvers import MANEUVERS as GENERATED_MANEUVERS
 from features.tables import FeatureParams
+from features.wheel_speed.params import PARAM_KEYS as WHEEL_SPEED_KEYS
+from features.wheel_speed.params import WheelSpeedParams
 from ingest import roles, units
 from ingest.calibration import RoleSpec
 from ingest.errors import ConfigurationError
@@ -38,17 +41,20 @@ SECTIONS = (
     "ingest",
     "daq",
     "features",
+    "wheel_speed",
     "recordings",
 )
 CAMPAIGN_KEYS = ("name", "source", "seed", "description")
-VEHICLE_KEYS = ("name", "wheelbase_m", "track_m", "mass_kg", "cg_height_m", "cg_to_front_m", "steering_ratio")
+VEHICLE_NUMBER_KEYS = ("wheelbase_m", "track_m", "mass_kg", "cg_height_m", "cg_to_front_m", "steering_ratio")
+VEHICLE_KEYS = ("name", *VEHICLE_NUMBER_KEYS, "driven_axle")
+DRIVEN_AXLES = ("front", "rear", "all")
 WHEEL_KEYS = ("radius_m", "tire", "instrumented")
 DAQ_KEYS = ("full_scale_v", "bits", "mains_hz")
 CAN_KEYS = ("dbc",)
 INGEST_KEYS = {"csv": ("sample_rate_hz",), "tdms": ("sample_rate_hz",)}  # read by ingest/readers
 RECORDING_KEYS = ("max_full_rate_s", "decimate_to_hz", "full_rate_windows_s", "events")  # reports/recording
 FEATURE_KEYS = tuple(f.name for f in dataclasses.fields(FeatureParams))
-RUN_KEYS = ("id", "maneuver", "speed_m_s", "pressure_kpa")
+RUN_KEYS = ("id", "maneuver", "speed_m_s", "pressure_kpa", "roles")
 # descriptive keys of a run: kept in RunConfig.extra (some shown in the report), never computed with
 RUN_NUMBER_KEYS = ("daq_rate_hz", "duration_s", "steer_freq_hz", "lateral_g")
 RUN_TEXT_KEYS = ("road_class", "description")
@@ -80,6 +86,11 @@ class RunConfig:
     speed_m_s: float | None = None
     pressure_kpa: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     extra: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    roles: tuple[str, ...] = ()  # fnmatch patterns of the [channels] roles this run has; (): all
+
+    def has_role(self, role: str) -> bool:
+        """Whether the run is expected to have ``role`` (``roles`` not given: every role)."""
+        return not self.roles or any(fnmatch.fnmatchcase(role, pattern) for pattern in self.roles)
 
 
 @dataclass(frozen=True)
@@ -96,10 +107,16 @@ class CampaignConfig:
     daq_full_scale_v: float | None = None  # [daq] full_scale_v: the ADC range, for clipping
     daq_mains_hz: float | None = None  # [daq] mains_hz: the hum of the DAQ's power supply
     features: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [features], floats
+    wheel_speed: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [wheel_speed]
     recordings: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [recordings]
 
     def run(self, run_id: str) -> RunConfig:
         return self.runs.get(run_id, RunConfig(run_id))
+
+    def channels_for(self, run_id: str) -> tuple[RoleSpec, ...]:
+        """The roles of ``[channels]`` that run ``run_id`` has (its ``roles`` key, if any, selects)."""
+        run = self.run(run_id)
+        return tuple(spec for spec in self.channels if run.has_role(spec.role))
 
 
 EMPTY_CONFIG = CampaignConfig(None, MappingProxyType({}), MappingProxyType({}), (), MappingProxyType({}))
@@ -245,6 +262,26 @@ FEATURE_RULES = MappingProxyType(
         "steady_max_speed_change_m_s": POSITIVE,
         "steady_max_steer_rad": POSITIVE,
         "steady_min_speed_m_s": NON_NEGATIVE,
+    }
+)
+# [wheel_speed]: every field of WheelSpeedParams; all positive except the calibration start (>= 0)
+# and the shares of a class boundary or a threshold (between 0 and 1)
+WHEEL_SPEED_RULES = MappingProxyType(
+    {
+        key: NON_NEGATIVE
+        if key == "calibration_start_s"
+        else FRACTION
+        if key
+        in (
+            "gravel_below",
+            "snow_below",
+            "drivetrain_efficiency",
+            "warn_loss",
+            "clear_loss",
+            "diffusion_loss",
+        )
+        else POSITIVE
+        for key in WHEEL_SPEED_KEYS
     }
 )
 # [[runs]]: the numeric keys of a run
@@ -467,7 +504,7 @@ def _descriptive(p: Problems, entry: dict[str, Any], parts: Sequence[Part]) -> d
     return {k: entry[k] for k in (*RUN_NUMBER_KEYS, *RUN_TEXT_KEYS, *RUN_LIST_KEYS) if k in entry}
 
 
-def _run(p: Problems, entry: Any, index: int) -> RunConfig | None:
+def _run(p: Problems, entry: Any, index: int, configured: Sequence[str]) -> RunConfig | None:
     parts = ("runs", index)
     entry = _table(p, entry, parts)
     p.unknown_keys(
@@ -479,21 +516,42 @@ def _run(p: Problems, entry: Any, index: int) -> RunConfig | None:
     speed = _ruled(p, entry, parts, "speed_m_s", RUN_RULES["speed_m_s"])
     pressures = _pressures(p, entry["pressure_kpa"], parts) if "pressure_kpa" in entry else {}
     extra = _descriptive(p, entry, parts)
+    patterns = _role_patterns(p, entry, parts, configured)
     run_id = entry.get("id")
     if not isinstance(run_id, str) or not run_id:
         p.add((*parts, "id"), "every run needs an id (its folder name)", parts)
         return None
-    return RunConfig(run_id, maneuver, speed, MappingProxyType(pressures), MappingProxyType(extra))
+    return RunConfig(run_id, maneuver, speed, MappingProxyType(pressures), MappingProxyType(extra), patterns)
 
 
-def _runs(p: Problems, document: dict[str, Any]) -> dict[str, RunConfig]:
+def _role_patterns(
+    p: Problems, entry: dict[str, Any], parts: Sequence[Part], configured: Sequence[str]
+) -> tuple[str, ...]:
+    """A run's ``roles``: a list of fnmatch patterns (``"*.wheel_speed"``), each matching a role of
+    ``[channels]`` (``configured``)."""
+    if "roles" not in entry:
+        return ()
+    value = entry["roles"]
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) and v for v in value):
+        p.add((*parts, "roles"), f"expected a non-empty list of role names or patterns, got {value!r}")
+        return ()
+    for pattern in value:
+        if not any(fnmatch.fnmatchcase(role, pattern) for role in configured):
+            p.add(
+                (*parts, "roles"),
+                f"{pattern!r} matches no role of [channels]{suggestion(pattern, configured)}",
+            )
+    return tuple(value)
+
+
+def _runs(p: Problems, document: dict[str, Any], configured: Sequence[str]) -> dict[str, RunConfig]:
     entries = document.get("runs", [])
     if not isinstance(entries, list):
         p.add(("runs",), "expected an array of tables ([[runs]])")
         return {}
     runs: dict[str, RunConfig] = {}
     for index, entry in enumerate(entries):
-        run = _run(p, entry, index)
+        run = _run(p, entry, index, configured)
         if run is None:
             continue
         if run.run_id in runs:
@@ -544,6 +602,27 @@ def _features(p: Problems, document: dict[str, Any]) -> dict[str, float]:
         high, defaults.max_contact_angle_deg
     ):
         p.add(("features", given[-1]), f"{low} must be below {high}")
+    return values
+
+
+def _wheel_speed(p: Problems, document: dict[str, Any]) -> dict[str, float]:
+    """``[wheel_speed]``: each WheelSpeedParams field within its rule; the clear thresholds below the
+    warning ones and the snow boundary below the gravel one."""
+    table = _plain_section(p, document, "wheel_speed", WHEEL_SPEED_KEYS)
+    values = {}
+    for key in WHEEL_SPEED_KEYS:
+        value = _ruled(p, table, ("wheel_speed",), key, WHEEL_SPEED_RULES[key])
+        if value is not None:
+            values[key] = value
+    defaults = WheelSpeedParams()
+    for low, high in (
+        ("clear_loss", "warn_loss"),
+        ("residual_clear", "residual_warn"),
+        ("snow_below", "gravel_below"),
+    ):
+        given = [k for k in (low, high) if k in values]
+        if given and values.get(low, getattr(defaults, low)) >= values.get(high, getattr(defaults, high)):
+            p.add(("wheel_speed", given[-1]), f"{low} must be below {high}")
     return values
 
 
@@ -603,11 +682,14 @@ def parse_config(document: dict[str, Any], source: Path | None = None, text: str
     _integer(p, campaign, ("campaign",), "seed", 0, 2**63 - 1)
     vehicle = _plain_section(p, document, "vehicle", VEHICLE_KEYS)
     _text(p, vehicle, ("vehicle",), "name")
-    for key in VEHICLE_KEYS[1:]:  # lengths (m), mass (kg), steering ratio: all positive
+    for key in VEHICLE_NUMBER_KEYS:  # lengths (m), mass (kg), steering ratio: all positive
         _positive(p, vehicle, ("vehicle",), key)
+    axle = _text(p, vehicle, ("vehicle",), "driven_axle")
+    if axle and axle not in DRIVEN_AXLES:
+        p.unknown(("vehicle", "driven_axle"), "driven axle", DRIVEN_AXLES, name=axle)
     wheels = _wheels(p, document)
     channels = _channels(p, document, wheels)
-    runs = _runs(p, document)
+    runs = _runs(p, document, [spec.role for spec in channels])
     dbc_files = _dbc_files(p, document, source)
     options = _ingest_options(p, document)
     daq = _plain_section(p, document, "daq", DAQ_KEYS)
@@ -615,6 +697,7 @@ def parse_config(document: dict[str, Any], source: Path | None = None, text: str
     mains = _positive(p, daq, ("daq",), "mains_hz")
     _integer(p, daq, ("daq",), "bits", 1, 64)
     features = _features(p, document)
+    wheel_speed = _wheel_speed(p, document)
     recordings = _recordings(p, document)
     p.raise_if_any()
     return CampaignConfig(
@@ -628,6 +711,7 @@ def parse_config(document: dict[str, Any], source: Path | None = None, text: str
         daq_full_scale_v=full_scale,
         daq_mains_hz=mains,
         features=MappingProxyType(features),
+        wheel_speed=MappingProxyType(wheel_speed),
         recordings=MappingProxyType(recordings),
     )
 

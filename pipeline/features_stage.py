@@ -105,6 +105,8 @@ def family_context(
         mains_hz=config.daq_mains_hz,
         noise=None if noise_run is None else IngestedRoles.of(out, noise_run),
         progress=progress,
+        vehicle=dict(config.vehicle),
+        family_params={"wheel_speed": dict(config.wheel_speed)},
     )
 
 

@@ -105,7 +105,7 @@ def ingest_one_run(
     result = ingest_run_files(run_dir, run_id, staging, config.dbc_files, options, progress)
     outcome = RunOutcome(run_id, result, run_dir=run_dir)
     if config.channels:
-        outcome.roles = build_roles(staging, config.channels)
+        outcome.roles = build_roles(staging, config.channels_for(run_id))
     if outcome.roles.errors:  # a role's channel is wrong: a configuration error, nothing published
         shutil.rmtree(staging, ignore_errors=True)
         return outcome
