@@ -222,6 +222,15 @@ PARSE_CASES = [
     ({"runs": [{"id": "a", "formats": "tdms"}]}, ["runs[0].formats: expected a list of strings"]),
     ({"wheels": {"FR": {"radius_m": 0.3, "tyre": "x"}}}, ["wheels.FR.tyre", "did you mean 'tire'"]),
     ({"campaign": {"nmae": "x"}}, ["campaign.nmae", "did you mean 'name'"]),
+    (
+        {"runs": [{"id": "a", "roles": ["FR.acc_radiall"]}]},
+        ["runs[0].roles", "matches no role of [channels]"],
+    ),
+    ({"runs": [{"id": "a", "roles": "FR.*"}]}, ["runs[0].roles: expected a non-empty list"]),
+    ({"vehicle": {"driven_axle": "fornt"}}, ["vehicle.driven_axle", "did you mean 'front'"]),
+    ({"wheel_speed": {"calibration": 60}}, ["wheel_speed.calibration", "did you mean 'calibration_s'"]),
+    ({"wheel_speed": {"warn_loss": 1.5}}, ["wheel_speed.warn_loss: expected a number between 0 and 1"]),
+    ({"wheel_speed": {"clear_loss": 0.2}}, ["wheel_speed.clear_loss: clear_loss must be below warn_loss"]),
 ]
 
 
@@ -231,6 +240,30 @@ def test_parse_time_checks(change, fragments):
         parse_config({**MINIMAL, **change})
     for fragment in fragments:
         assert fragment in str(info.value), (fragment, str(info.value))
+
+
+def test_a_run_has_the_roles_its_patterns_select():
+    channels = {
+        "FR.acc_radial": "FR_Acc_Z",
+        "FL.wheel_speed": {"channel": "WS_FL", "unit": "km/h"},
+        "FR.wheel_speed": {"channel": "WS_FR", "unit": "km/h"},
+        "vehicle.speed": "v",
+    }
+    runs = [{"id": "tire_run"}, {"id": "can_run", "roles": ["*.wheel_speed", "vehicle.speed"]}]
+    wheels = {"FL": {"radius_m": 0.3}, "FR": {"radius_m": 0.3}}
+    config = parse_config({"wheels": wheels, "channels": channels, "runs": runs})
+    assert {s.role for s in config.channels_for("tire_run")} == set(channels)
+    assert {s.role for s in config.channels_for("can_run")} == {
+        "FL.wheel_speed",
+        "FR.wheel_speed",
+        "vehicle.speed",
+    }
+    assert {s.role for s in config.channels_for("unlisted")} == set(channels)
+
+
+def test_wheel_speed_section_and_driven_axle_are_read():
+    config = parse_config({**MINIMAL, "vehicle": {"driven_axle": "rear"}, "wheel_speed": {"warn_loss": 0.12}})
+    assert config.vehicle["driven_axle"] == "rear" and config.wheel_speed["warn_loss"] == 0.12
 
 
 def test_index_channel_becomes_the_encoder_index_role():
