@@ -8,6 +8,7 @@ from benchmarks import (
     bench_ingest_memory,
     bench_pipeline,
     bench_tdms,
+    bench_wheel_speed,
 )
 
 if __name__ == "__main__":
@@ -17,4 +18,5 @@ if __name__ == "__main__":
     bench_tdms.main()
     bench_ingest_memory.main()
     bench_features.main()
+    bench_wheel_speed.main()
     bench_pipeline.main()
