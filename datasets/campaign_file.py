@@ -1,4 +1,9 @@
-"""The ``campaign.toml`` of a generated campaign (format of CONTRACT.md)."""
+"""The ``campaign.toml`` of a generated campaign (format of CONTRACT.md).
+
+Road runs (:class:`~datasets.road_runs.RoadRunSpec`, no in-tire sensors) list the roles they have in
+``roles``: in ``full`` those of its ``[channels]`` that their CAN and nav logs carry, in ``tpms`` (whose
+``[channels]`` are the production car's: :func:`road_channel_roles`) all of them.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +12,59 @@ import math
 from datasets.campaigns import Campaign, RunSpec
 from datasets.model import WHEELS, SimulatedRun
 from datasets.params import G
+from datasets.road_runs import RoadRunSpec
 from datasets.simulate import AXES, daq_channel_name
 
 ROLE_AXIS = {"radial": "acc_radial", "circ": "acc_circ", "lat": "acc_lat"}
+ROAD_RUN_ROLES = (
+    "*.wheel_speed",
+    "vehicle.speed",
+    "vehicle.ax",
+    "vehicle.ay",
+    "vehicle.yaw_rate",
+    "vehicle.engine_torque",
+    "vehicle.engine_speed",
+    "vehicle.brake_pressure",
+)
+
+
+def has_road_runs(campaign: Campaign) -> bool:
+    return any(isinstance(spec, RoadRunSpec) for spec in campaign.runs)
+
+
+def _wheel_speed_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
+    """The ABS wheel speeds: the ECU reports omega * its own radius in km/h; the scale takes that to km/h
+    at the wheel's radius_m, which the unit table and radius_m turn into the angular speed, rad/s."""
+    ecu_to_wheel = campaign.tire.nominal_radius_m / campaign.vehicle.abs_nominal_radius_m
+    return {
+        f"{wheel}.wheel_speed": {
+            "channel": f"WheelSpeeds.WS_{wheel}",
+            "scale": round(ecu_to_wheel, 7),
+            "unit": "km/h",
+        }
+        for wheel in WHEELS
+    }
+
+
+def road_channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
+    """Role -> channel of a production car: wheel speeds, ESC motion sensor, engine, brake and steering
+    on CAN; the ground speed of the GPS speed box in the nav log."""
+    roles = _wheel_speed_roles(campaign)
+    roles["vehicle.speed"] = {"channel": "/vbox/velocity/twist.linear.x", "scale": 1.0, "unit": "m/s"}
+    roles["vehicle.ax"] = {"channel": "VehicleMotion.LongAccel", "unit": "m/s^2"}
+    roles["vehicle.ay"] = {"channel": "VehicleMotion.LatAccel", "unit": "m/s^2"}
+    roles["vehicle.yaw_rate"] = {"channel": "VehicleMotion.YawRate", "unit": "deg/s"}
+    roles["vehicle.engine_torque"] = {"channel": "Engine.EngineTorque", "unit": "N*m"}
+    roles["vehicle.engine_speed"] = {"channel": "Engine.EngineSpeed", "unit": "rpm"}
+    roles["vehicle.brake_pressure"] = {"channel": "Brake.BrakePressure", "unit": "bar"}
+    roles["vehicle.steer_angle"] = {"channel": "SteeringWheel.SteerAngle", "unit": "deg"}
+    return roles
 
 
 def channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
     """Role -> channel mapping with the scale from stored units to SI."""
+    if campaign.channel_map == "road":
+        return road_channel_roles(campaign)
     sensors = campaign.sensors
     roles: dict[str, dict[str, object]] = {}
     for wheel in campaign.instrumented_wheels:
@@ -37,15 +88,7 @@ def channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
             "ppr": sensors.encoder_ppr,
             "index_channel": f"{wheel}_EncIndex",
         }
-    # the ECU reports omega * its own radius in km/h: the scale takes that to km/h at the wheel's
-    # radius_m, which the unit table and radius_m turn into the angular speed, rad/s
-    ecu_to_wheel = campaign.tire.nominal_radius_m / campaign.vehicle.abs_nominal_radius_m
-    for wheel in WHEELS:
-        roles[f"{wheel}.wheel_speed"] = {
-            "channel": f"WheelSpeeds.WS_{wheel}",
-            "scale": round(ecu_to_wheel, 7),
-            "unit": "km/h",
-        }
+    roles.update(_wheel_speed_roles(campaign))
     roles["vehicle.speed"] = {"channel": "/vbox/velocity/twist.linear.x", "scale": 1.0, "unit": "m/s"}
     for axis in "xyz":
         roles[f"vehicle.a{axis}"] = {
@@ -61,6 +104,8 @@ def channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
     }
     roles["vehicle.brake_pressure"] = {"channel": "Brake.BrakePressure", "unit": "bar"}
     roles["vehicle.engine_torque"] = {"channel": "Engine.EngineTorque", "scale": 1.0, "unit": "N*m"}
+    if has_road_runs(campaign):  # the road runs' roles name it (every run of such a campaign logs it)
+        roles["vehicle.engine_speed"] = {"channel": "Engine.EngineSpeed", "unit": "rpm"}
     return roles
 
 
@@ -90,20 +135,46 @@ def run_entry(spec: RunSpec, run: SimulatedRun) -> dict[str, object]:
     return entry
 
 
-def campaign_document(campaign: Campaign, seed: int, entries: list[dict[str, object]]) -> dict[str, object]:
-    """The whole ``campaign.toml`` as a dict ready for ``tomli_w``."""
-    veh, tire, sensors = campaign.vehicle, campaign.tire, campaign.sensors
+def road_run_entry(spec: RoadRunSpec, run: SimulatedRun, campaign: Campaign) -> dict[str, object]:
+    """The ``[[runs]]`` entry of a road run: its mean speed, starting pressures and roles."""
+    roles = (
+        [*ROAD_RUN_ROLES, "vehicle.steer_angle"] if campaign.channel_map == "road" else list(ROAD_RUN_ROLES)
+    )
     return {
+        "id": spec.run_id,
+        "maneuver": spec.maneuver,
+        "pressure_kpa": _pressure_entry(spec),
+        "speed_m_s": run.conditions["speed_m_s"],
+        "duration_s": spec.duration_s,
+        "formats": [run.formats.can, run.formats.nav],
+        "description": spec.description,
+        "roles": roles,
+    }
+
+
+def _vehicle_section(campaign: Campaign) -> dict[str, object]:
+    """``[vehicle]``; ``driven_axle`` in campaigns with road runs (the wheel-speed family reads it)."""
+    veh = campaign.vehicle
+    section: dict[str, object] = {
+        "name": veh.name,
+        "wheelbase_m": veh.wheelbase_m,
+        "track_m": veh.track_m,
+        "mass_kg": veh.mass_kg,
+        "cg_height_m": veh.cg_height_m,
+        "cg_to_front_m": veh.cg_to_front_m,
+        "steering_ratio": veh.steering_ratio,
+    }
+    if has_road_runs(campaign):
+        section["driven_axle"] = veh.driven_axle
+    return section
+
+
+def campaign_document(campaign: Campaign, seed: int, entries: list[dict[str, object]]) -> dict[str, object]:
+    """The whole ``campaign.toml`` as a dict ready for ``tomli_w`` (``[daq]`` only when a run has a DAQ)."""
+    tire, sensors = campaign.tire, campaign.sensors
+    document: dict[str, object] = {
         "campaign": {"name": campaign.name, "source": "tirepipe generate", "seed": seed},
-        "vehicle": {
-            "name": veh.name,
-            "wheelbase_m": veh.wheelbase_m,
-            "track_m": veh.track_m,
-            "mass_kg": veh.mass_kg,
-            "cg_height_m": veh.cg_height_m,
-            "cg_to_front_m": veh.cg_to_front_m,
-            "steering_ratio": veh.steering_ratio,
-        },
+        "vehicle": _vehicle_section(campaign),
         "wheels": {
             w: {
                 "radius_m": tire.nominal_radius_m,
@@ -112,11 +183,13 @@ def campaign_document(campaign: Campaign, seed: int, entries: list[dict[str, obj
             }
             for w in WHEELS
         },
-        "daq": {
+    }
+    if any(isinstance(spec, RunSpec) for spec in campaign.runs):
+        document["daq"] = {
             "full_scale_v": sensors.daq_full_scale_v,
             "bits": sensors.daq_bits,
             "mains_hz": sensors.mains_hz,
-        },
-        "channels": channel_roles(campaign),
-        "runs": entries,
-    }
+        }
+    document["channels"] = channel_roles(campaign)
+    document["runs"] = entries
+    return document

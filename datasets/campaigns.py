@@ -1,7 +1,9 @@
-"""Definitions of the generated test campaigns: ``smoke``, ``demo``, ``bench`` and ``full``.
+"""Definitions of the generated test campaigns: ``smoke``, ``demo``, ``bench``, ``tpms`` and ``full``.
 
-Speeds and pressures are given in the units the test plan of seed 001 uses (mph, psi) and
-converted to SI at the edge (``RunSpec.speed_m_s``, ``RunSpec.pressure_kpa``).
+Speeds and pressures of the instrumented car's runs are given in the units the test plan of seed 001
+uses (mph, psi) and converted to SI at the edge (``RunSpec.speed_m_s``, ``RunSpec.pressure_kpa``).
+The ``tpms`` campaign is road driving of a car without in-tire sensors (:mod:`datasets.road_runs`),
+for the wheel-speed virtual sensors; ``full`` has the instrumented car's runs and then those.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from dataclasses import dataclass, field
 
 from datasets.model import WHEELS, RunFormats
 from datasets.params import SensorParams, TireParams, VehicleParams
+from datasets.road_runs import RoadRunSpec, tpms_runs
 
 MPH_TO_M_S = 0.44704
 PSI_TO_KPA = 6.894757
@@ -49,11 +52,16 @@ class RunSpec:
 
 @dataclass(frozen=True)
 class Campaign:
-    """A test campaign: the car, its instrumentation and the runs."""
+    """A test campaign: the car, its instrumentation and the runs.
+
+    ``channel_map``: ``instrumented`` maps the roles to the instrumented car's DAQ, CAN and nav
+    channels; ``road`` to a production car's CAN bus and the GPS speed of the nav log.
+    """
 
     name: str
-    runs: tuple[RunSpec, ...]
+    runs: tuple[RunSpec | RoadRunSpec, ...]
     instrumented_wheels: tuple[str, ...] = ("FR", "RL")
+    channel_map: str = "instrumented"
     start_time_utc: str = "2017-06-14T14:00:00"
     run_spacing_s: float = 900.0
     vehicle: VehicleParams = field(default_factory=VehicleParams)
@@ -273,12 +281,13 @@ CAMPAIGNS = {
     "smoke": lambda: Campaign("smoke", _smoke_runs()),
     "demo": lambda: Campaign("demo", _demo_runs()),
     "bench": lambda: Campaign("bench", _bench_runs()),
-    "full": lambda: Campaign("full", _full_runs()),
+    "tpms": lambda: Campaign("tpms", tpms_runs(), instrumented_wheels=(), channel_map="road"),
+    "full": lambda: Campaign("full", (*_full_runs(), *tpms_runs())),
 }
 
 
 def get_campaign(name: str) -> Campaign:
-    """The campaign called ``name`` (smoke, demo, bench or full)."""
+    """The campaign called ``name`` (smoke, demo, bench, tpms or full)."""
     try:
         return CAMPAIGNS[name]()
     except KeyError:

@@ -18,15 +18,21 @@ import numpy as np
 import pyarrow.parquet as pq
 import tomli_w
 
-from datasets.campaign_file import campaign_document, run_entry
+from datasets.campaign_file import campaign_document, road_run_entry, run_entry
 from datasets.campaigns import get_campaign
 from datasets.errors import DatasetError
 from datasets.model import SimulatedRun
+from datasets.road_runs import RoadRunSpec
+from datasets.road_simulate import simulate_road_run
 from datasets.simulate import NoiseModel, calibrate_noise, simulate_run
 from datasets.writers import write_raw_files
 from datasets.writers.atomic import atomic_path
 
 CAMPAIGN_FILE = "campaign.toml"
+CLOCK_NOTES = {  # has a DAQ -> what clock_offsets.json says
+    True: "device clock = DAQ clock + offset (s); the truth tables use the DAQ clock",
+    False: "device clock = true clock + offset (s); the truth tables and the CAN logger use the true clock",
+}
 
 
 @dataclass(frozen=True)
@@ -52,7 +58,9 @@ def _write_json(data: dict, path: Path) -> None:
 
 
 def write_truth(run: SimulatedRun, noise: NoiseModel, truth_dir: Path) -> list[Path]:
-    """Ground truth of one run: revolutions, signals, clock offsets and run conditions."""
+    """Ground truth of one run: revolutions, signals, clock offsets and run conditions, and the
+    events of a run that has them. The noise model of the in-tire channels is written for runs
+    with a DAQ."""
     truth_dir.mkdir(parents=True, exist_ok=True)
     paths = [
         truth_dir / "revolutions.parquet",
@@ -62,24 +70,17 @@ def write_truth(run: SimulatedRun, noise: NoiseModel, truth_dir: Path) -> list[P
     ]
     _write_parquet(run.truth_revolutions, paths[0])
     _write_parquet(run.truth_signals, paths[1])
-    _write_json(
-        {
-            "description": "device clock = DAQ clock + offset (s); the truth tables use the DAQ clock",
-            "offsets_s": run.clock_offsets_s,
-        },
-        paths[2],
-    )
-    _write_json(
-        {
-            "run_id": run.run_id,
-            "conditions": run.conditions,
-            "noise": {
-                "white_density_m2_s4_hz": noise.white_density,
-                "mains_amplitude_m_s2": noise.mains_amplitude,
-            },
-        },
-        paths[3],
-    )
+    _write_json({"description": CLOCK_NOTES[run.daq is not None], "offsets_s": run.clock_offsets_s}, paths[2])
+    about: dict[str, object] = {"run_id": run.run_id, "conditions": run.conditions}
+    if run.daq is not None:
+        about["noise"] = {
+            "white_density_m2_s4_hz": noise.white_density,
+            "mains_amplitude_m_s2": noise.mains_amplitude,
+        }
+    _write_json(about, paths[3])
+    if run.truth_events is not None:
+        paths.append(truth_dir / "events.parquet")
+        _write_parquet(run.truth_events, paths[-1])
     return paths
 
 
@@ -109,7 +110,10 @@ def generate_campaign(
     entries: list[dict[str, object]] = []
     for index, spec in enumerate(campaign.runs):
         started = time.perf_counter()
-        run = simulate_run(spec, campaign, index, noise, seed)
+        if isinstance(spec, RoadRunSpec):
+            run = simulate_road_run(spec, campaign, index, seed)
+        else:
+            run = simulate_run(spec, campaign, index, noise, seed)
         tmp_dir = logdir / f".tmp-{spec.run_id}-{os.getpid()}"
         if tmp_dir.exists():
             shutil.rmtree(tmp_dir)
@@ -134,7 +138,9 @@ def generate_campaign(
             fz_n=_range(revs.column("fz_n").to_numpy()),
         )
         summaries.append(summary)
-        entries.append(run_entry(spec, run))
+        entries.append(
+            road_run_entry(spec, run, campaign) if isinstance(spec, RoadRunSpec) else run_entry(spec, run)
+        )
         if progress is not None:
             progress(summary)
     try:

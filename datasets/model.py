@@ -107,24 +107,52 @@ VEHICLE_SIGNALS: dict[str, str] = {
 }
 
 
+NO_DAQ = "none"
+
+
 @dataclass(frozen=True)
 class RunFormats:
     """Which file formats a run is written in."""
 
-    daq: str = "tdms"  # tdms | mdf4 | csv
+    daq: str = "tdms"  # tdms | mdf4 | csv | none (a car without in-tire sensors: no DAQ file)
     can: str = "blf"  # blf | asc
     nav: str = "mcap"  # mcap (ROS 2 messages) | ros1 (ROS 1 .bag)
 
 
 @dataclass(frozen=True)
+class CanSchedule:
+    """What the CAN log of a run holds.
+
+    Attributes:
+        messages: names of the DBC messages sent; None: every message of the writer's table (the
+            instrumented test car, direct TPMS included).
+        rates_hz: message name -> rate (Hz) replacing the table's rate (e.g. WheelSpeeds at 50 Hz).
+        jitter_s: half-width of the uniform jitter of each frame's log timestamp around its send
+            time, s (bus arbitration); 0: none.
+        jitter_seed: seed of that jitter.
+    """
+
+    messages: tuple[str, ...] | None = None
+    rates_hz: dict[str, float] = field(default_factory=dict)
+    jitter_s: float = 0.0
+    jitter_seed: int = 0
+
+
+@dataclass(frozen=True)
 class SimulatedRun:
-    """One simulated test run: raw sources plus ground truth."""
+    """One simulated test run: raw sources plus ground truth.
+
+    ``daq`` is None for a run without in-tire sensors (``formats.daq`` = ``none``); ``truth_events``
+    is the ``truth/events.parquet`` table of runs with discrete events (None: no such file).
+    """
 
     run_id: str
     formats: RunFormats
-    daq: DaqRecording
+    daq: DaqRecording | None
     vehicle: VehicleBus
     clock_offsets_s: dict[str, float]  # device -> offset added to true time: "daq", "can", "nav"
     truth_revolutions: pa.Table
     truth_signals: pa.Table
     conditions: dict[str, object] = field(default_factory=dict)
+    can: CanSchedule = field(default_factory=CanSchedule)
+    truth_events: pa.Table | None = None

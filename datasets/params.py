@@ -39,6 +39,8 @@ class VehicleParams:
     drivetrain_efficiency: float = 0.92
     idle_rpm: float = 800.0
     abs_nominal_radius_m: float = 0.3075  # radius the ABS ECU uses to report wheel speed
+    driven_axle: str = "front"  # front | rear: the axle the engine drives
+    engine_drag_torque_nm: float = 20.0  # engine braking torque with the throttle closed, N m
     toe_in_rad: dict[str, float] = field(
         default_factory=lambda: {"FL": 0.0017, "FR": 0.0017, "RL": 0.0026, "RR": 0.0026}
     )

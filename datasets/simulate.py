@@ -6,6 +6,7 @@ channels are computed at the DAQ rate from the interpolated vehicle states.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
@@ -27,9 +28,10 @@ from datasets.model import WHEELS, DaqChannel, DaqRecording, SimulatedRun, Vehic
 from datasets.params import G, SensorParams
 from datasets.road import road_profile_m
 from datasets.truth import force_columns, revolution_table, signals_table
-from datasets.vehicle_dynamics import CornerInputs, simulate_vehicle, steady_state_steer_rad
+from datasets.vehicle_dynamics import CornerInputs, gear_ratio, simulate_vehicle, steady_state_steer_rad
 
 BASE_RATE_HZ = 1000.0
+RUN_GAP_S = 60.0  # at least this long between the end of a run and the start of the next
 AXES = ("radial", "circ", "lat")
 AXIS_CHANNEL = {"radial": "Acc_Z", "circ": "Acc_X", "lat": "Acc_Y"}
 SNR_BAND_HZ = (2.0, 200.0)
@@ -53,9 +55,17 @@ def daq_channel_name(wheel: str, axis: str) -> str:
     return f"{wheel}_{AXIS_CHANNEL[axis]}"
 
 
+def run_slot_s(campaign: Campaign, duration_s: float) -> float:
+    """Time from the start of a run of ``duration_s`` to the start of the next, s: whole
+    ``run_spacing_s`` slots, enough for the run and :data:`RUN_GAP_S` after it."""
+    return campaign.run_spacing_s * math.ceil((duration_s + RUN_GAP_S) / campaign.run_spacing_s)
+
+
 def start_time_ns(campaign: Campaign, run_index: int) -> int:
+    """Unix epoch ns of the first sample of run ``run_index``: the runs follow one another in slots."""
     start = datetime.fromisoformat(campaign.start_time_utc).replace(tzinfo=UTC)
-    return int(start.timestamp()) * 1_000_000_000 + int(run_index * campaign.run_spacing_s * 1e9)
+    offset_s = sum(run_slot_s(campaign, spec.duration_s) for spec in campaign.runs[:run_index])
+    return int(start.timestamp()) * 1_000_000_000 + int(offset_s * 1e9)
 
 
 def quantise_v(volts: np.ndarray, sensors: SensorParams) -> np.ndarray:
@@ -92,11 +102,6 @@ def _road_under_wheels(
     return {
         w: np.interp(distance_m + (wheelbase_m if w[0] == "F" else 0.0), grid, tracks[w[1]]) for w in WHEELS
     }
-
-
-def _gear_ratio(speed_m_s: np.ndarray, ratios: tuple[float, ...]) -> np.ndarray:
-    shift_speeds = np.array([6.7, 11.2, 16.5, 22.0])  # upshift points, m/s
-    return np.asarray(ratios)[np.searchsorted(shift_speeds, speed_m_s)]
 
 
 @dataclass
@@ -289,7 +294,7 @@ def _vehicle_bus(
     pos_x = np.cumsum(ground_speed * np.cos(heading)) * dt
     pos_y = np.cumsum(ground_speed * np.sin(heading)) * dt
     front_omega = 0.5 * (v["omega_FL"] + v["omega_FR"])
-    ratio = _gear_ratio(v["vx"], veh.gear_ratios) * veh.final_drive_ratio
+    ratio = gear_ratio(v["vx"], veh.gear_ratios) * veh.final_drive_ratio
     engine_rpm = np.maximum(front_omega * ratio * 60.0 / (2 * np.pi), veh.idle_rpm)
     radius = campaign.tire.nominal_radius_m
     engine_torque = np.where(

@@ -44,6 +44,12 @@ def static_loads_n(vehicle: VehicleParams) -> dict[str, float]:
     return {"FL": front, "FR": front, "RL": rear, "RR": rear}
 
 
+def gear_ratio(speed_m_s: np.ndarray, ratios: tuple[float, ...]) -> np.ndarray:
+    """Gearbox ratio engaged at each speed (m/s): upshifts at 6.7, 11.2, 16.5 and 22 m/s."""
+    shift_speeds = np.array([6.7, 11.2, 16.5, 22.0])  # upshift points, m/s
+    return np.asarray(ratios)[np.searchsorted(shift_speeds, speed_m_s)]
+
+
 def steady_state_steer_rad(
     lateral_acc_m_s2: float, speed_m_s: float, vehicle: VehicleParams, tire: TireParams, pressure_kpa: float
 ) -> float:

@@ -2,7 +2,8 @@
 
 Files written into the run directory (names fixed, see the ``*_FILE_NAMES`` tables):
 
-- DAQ: ``daq.tdms`` (TDMS), ``daq.mf4`` (MDF 4.10) or ``daq.csv``, after ``run.formats.daq``;
+- DAQ: ``daq.tdms`` (TDMS), ``daq.mf4`` (MDF 4.10) or ``daq.csv``, after ``run.formats.daq``; none for
+  a run without in-tire sensors (``run.formats.daq`` = ``none``, ``run.daq`` None);
 - CAN: ``vehicle.dbc`` always, plus ``can.blf`` or ``can.asc`` (``run.formats.can``);
 - IMU / GPS: ``nav.mcap`` (ROS 2 messages) or ``nav.bag`` (ROS 1), after ``run.formats.nav``.
 
@@ -15,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from datasets.errors import WriterError
-from datasets.model import SimulatedRun
+from datasets.model import NO_DAQ, SimulatedRun
 from datasets.writers.can_bus import CAN_FILE_NAMES, DBC_FILE_NAME, VEHICLE_DBC, vehicle_dbc, write_can
 from datasets.writers.daq import DAQ_FILE_NAMES, write_daq
 from datasets.writers.nav import NAV_FILE_NAMES, write_nav
@@ -33,9 +34,13 @@ __all__ = [
 
 
 def check_formats(run: SimulatedRun, run_dir: Path) -> None:
-    """Raise :class:`WriterError` (before anything is written) if a format of the run is unknown."""
+    """Raise :class:`WriterError` (before anything is written) if a format of the run is unknown, or
+    if the DAQ format and the presence of a DAQ recording disagree."""
+    if (run.formats.daq == NO_DAQ) != (run.daq is None):
+        has = "no" if run.daq is None else "a"
+        raise WriterError(run_dir, f"DAQ format {run.formats.daq!r} for a run with {has} DAQ recording")
     for kind, fmt, known in (
-        ("DAQ", run.formats.daq, DAQ_FILE_NAMES),
+        ("DAQ", run.formats.daq, {**DAQ_FILE_NAMES, NO_DAQ: ""}),
         ("CAN", run.formats.can, CAN_FILE_NAMES),
         ("nav", run.formats.nav, NAV_FILE_NAMES),
     ):
@@ -51,5 +56,5 @@ def write_raw_files(run: SimulatedRun, run_dir: Path) -> list[Path]:
         run_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise WriterError(run_dir, f"cannot create the run directory: {exc}") from exc
-    paths = [write_daq(run, run_dir), *write_can(run, run_dir), write_nav(run, run_dir)]
-    return sorted(paths)
+    daq = [] if run.daq is None else [write_daq(run, run_dir)]
+    return sorted([*daq, *write_can(run, run_dir), write_nav(run, run_dir)])

@@ -3,13 +3,20 @@
 Each DBC message is sent periodically at its own rate with a fixed phase within its period (so the
 frames of different messages do not share instants). A frame carries the
 :class:`~datasets.model.VehicleBus` signals at its true send time (interpolated); its log timestamp is
-the true time plus ``run.clock_offsets_s["can"]`` as absolute Unix seconds. All frames are on bus 1
-(python-can ``channel=0``: the BLF and ASC writers add 1, their readers subtract it again).
+the true time plus ``run.clock_offsets_s["can"]`` (plus the jitter of ``run.can``, if any) as absolute
+Unix seconds. All frames are on bus 1 (python-can ``channel=0``: the BLF and ASC writers add 1, their
+readers subtract it again). ``run.can`` chooses the messages and may change their rates: the
+instrumented car sends every message of :data:`MESSAGES`; a production car no direct TPMS.
+
+The payloads of a message are encoded for all its frames at once (:func:`encode_payloads`, the bytes
+cantools encodes frame by frame), and the frames are streamed to the log writer in time order.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+import itertools
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -17,12 +24,12 @@ from pathlib import Path
 import can
 import cantools
 import numpy as np
-from cantools.database.can import Database
+from cantools.database.can import Database, Message, Signal
 
 from datasets.errors import WriterError
-from datasets.model import WHEELS, SimulatedRun
+from datasets.model import WHEELS, CanSchedule, SimulatedRun
 from datasets.writers.atomic import atomic_path
-from datasets.writers.sampling import epoch_ns, frame_times_s, sample_signals, vehicle_duration_s
+from datasets.writers.sampling import epoch_ns, frame_times_s, interleave, sample_signals, vehicle_duration_s
 
 DBC_FILE_NAME = "vehicle.dbc"
 CAN_FILE_NAMES: dict[str, str] = {"blf": "can.blf", "asc": "can.asc"}
@@ -216,80 +223,131 @@ MESSAGES: tuple[PeriodicMessage, ...] = (
 )
 
 
+def scheduled_messages(schedule: CanSchedule) -> tuple[PeriodicMessage, ...]:
+    """The messages a run sends: those of ``schedule.messages`` (all of :data:`MESSAGES` if None),
+    each at its ``schedule.rates_hz`` rate where one is given."""
+    known = {spec.name for spec in MESSAGES}
+    unknown = sorted(set(schedule.messages or ()) - known) + sorted(set(schedule.rates_hz) - known)
+    if unknown:
+        raise ValueError(f"unknown CAN message(s) {unknown} in the schedule (known: {sorted(known)})")
+    chosen = [spec for spec in MESSAGES if schedule.messages is None or spec.name in schedule.messages]
+    return tuple(
+        dataclasses.replace(spec, rate_hz=schedule.rates_hz[spec.name])
+        if spec.name in schedule.rates_hz
+        else spec
+        for spec in chosen
+    )
+
+
+def bit_positions(signal: Signal) -> np.ndarray:
+    """Payload bit of each raw bit of ``signal``, least significant first (bit b of byte i = 8 i + b).
+
+    Intel (little-endian) signals run upwards from their start bit; Motorola (big-endian) signals
+    start at their most significant bit and run down within a byte, then on from bit 7 of the next.
+    """
+    if signal.byte_order == "little_endian":
+        return signal.start + np.arange(signal.length)
+    positions = [signal.start]
+    for _ in range(signal.length - 1):
+        last = positions[-1]
+        positions.append(last - 1 if last % 8 else last + 15)
+    return np.array(positions[::-1])
+
+
+def raw_values(signal: Signal, physical: np.ndarray) -> np.ndarray:
+    """Raw integers of physical values (DBC units), clipped to the signal's range first, rounded
+    half to even as cantools does (``round((value - offset) / scale)``), as two's complement bits."""
+    if signal.is_float:
+        raise ValueError(f"signal {signal.name}: float signals are not supported")
+    clipped = np.clip(np.asarray(physical, dtype=np.float64), signal.minimum, signal.maximum)
+    raw = np.rint((clipped - signal.offset) / signal.scale).astype(np.int64)
+    return raw & ((1 << signal.length) - 1)
+
+
+def encode_payloads(message: Message, physical: dict[str, np.ndarray]) -> np.ndarray:
+    """Payloads of ``n`` frames of ``message``, shape (n, message.length), uint8: the bytes
+    ``message.encode`` gives frame by frame for the same (clipped) values.
+
+    ``physical`` maps every signal name to ``n`` values in DBC units. Of a multiplexed message, each
+    multiplexed signal is written only into the frames whose multiplexer value selects it.
+    """
+    n = len(next(iter(physical.values())))
+    payload = np.zeros((n, message.length), dtype=np.uint8)
+    raws = {sig.name: raw_values(sig, physical[sig.name]) for sig in message.signals}
+    mux = next((sig for sig in message.signals if sig.is_multiplexer), None)
+    for sig in message.signals:
+        raw = raws[sig.name]
+        if sig.multiplexer_ids is not None and mux is not None:
+            raw = np.where(np.isin(raws[mux.name], sig.multiplexer_ids), raw, 0)
+        for bit, position in enumerate(bit_positions(sig).tolist()):
+            payload[:, position // 8] |= (((raw >> bit) & 1) << (position % 8)).astype(np.uint8)
+    return payload
+
+
 @dataclass(frozen=True)
-class _Frame:
-    time_ns: int
-    order: int
-    message: can.Message
+class EncodedMessage:
+    """Every frame of one periodic message: log timestamps (Unix ns, CAN clock) and payloads."""
+
+    frame_id: int
+    is_extended: bool
+    dlc: int
+    stamps_ns: np.ndarray
+    data: list[bytes]
 
 
-def _signals_by_mux(message: cantools.database.Message) -> tuple[str, dict[int, frozenset[str]]] | None:
-    """For a multiplexed message: the multiplexer's name and, per multiplexer value, the signals
-    a frame with that value carries (the multiplexer included)."""
-    if not message.is_multiplexed():
-        return None
-    mux = next(s.name for s in message.signals if s.is_multiplexer)
-    ids = sorted({i for s in message.signals for i in (s.multiplexer_ids or ())})
-    return mux, {
-        i: frozenset({mux} | {s.name for s in message.signals if i in (s.multiplexer_ids or ())}) for i in ids
-    }
-
-
-def _frame_values(
-    columns: dict[str, list], k: int, by_mux: tuple[str, dict[int, frozenset[str]]] | None
-) -> dict[str, float | int]:
-    """Physical values of frame ``k``; of a multiplexed message only those its multiplexer selects."""
-    if by_mux is None:
-        return {sig: col[k] for sig, col in columns.items()}
-    mux, selected = by_mux
-    keep = selected[int(columns[mux][k])]
-    return {sig: col[k] for sig, col in columns.items() if sig in keep}
-
-
-def _clipped_columns(db: Database, name: str, physical: dict[str, np.ndarray]) -> dict[str, list]:
-    """Values clipped to each signal's DBC range, as Python numbers (ints for integer signals)."""
-    message = db.get_message_by_name(name)
-    out: dict[str, list] = {}
-    for sig, values in physical.items():
-        signal = message.get_signal_by_name(sig)
-        arr = np.clip(np.asarray(values, dtype=np.float64), signal.minimum, signal.maximum)
-        integral = signal.scale == 1 and signal.offset == 0 and not signal.is_float
-        out[sig] = np.rint(arr).astype(np.int64).tolist() if integral else arr.tolist()
-    return out
-
-
-def _message_frames(run: SimulatedRun, db: Database, spec: PeriodicMessage, order: int) -> list[_Frame]:
-    """Encode every frame of one periodic message."""
+def _encode_message(
+    run: SimulatedRun, db: Database, spec: PeriodicMessage, rng: np.random.Generator | None
+) -> EncodedMessage:
+    """Encode every frame of one periodic message; ``rng`` draws the timestamp jitter (None: none)."""
     vehicle = run.vehicle
     times = frame_times_s(vehicle_duration_s(vehicle), spec.rate_hz, spec.phase_s)
-    sampled = sample_signals(vehicle, times)
-    columns = _clipped_columns(db, spec.name, spec.signals(sampled, np.arange(len(times))))
-    stamps = epoch_ns(vehicle.start_time_ns, times, run.clock_offsets_s.get("can", 0.0)).tolist()
+    physical = spec.signals(sample_signals(vehicle, times), np.arange(len(times)))
     message = db.get_message_by_name(spec.name)
-    by_mux = _signals_by_mux(message)
-    frames = []
-    for k, time_ns in enumerate(stamps):
-        data = db.encode_message(spec.name, _frame_values(columns, k, by_mux))
-        frame = can.Message(
+    flat = encode_payloads(message, physical).tobytes()
+    size = message.length
+    if rng is not None:
+        jitter = rng.uniform(-run.can.jitter_s, run.can.jitter_s, len(times))
+        times = times + jitter
+    return EncodedMessage(
+        frame_id=message.frame_id,
+        is_extended=message.is_extended_frame,
+        dlc=size,
+        stamps_ns=epoch_ns(vehicle.start_time_ns, times, run.clock_offsets_s.get("can", 0.0)),
+        data=[flat[i : i + size] for i in range(0, len(flat), size)],
+    )
+
+
+def encode_messages(run: SimulatedRun, db: Database | None = None) -> list[EncodedMessage]:
+    """Encode every frame of every message the run's CAN schedule sends (raises ``ValueError`` or
+    ``KeyError`` on a signal the vehicle bus lacks or the DBC cannot take)."""
+    db = db or vehicle_dbc()
+    rng = np.random.default_rng(run.can.jitter_seed) if run.can.jitter_s > 0.0 else None
+    return [_encode_message(run, db, spec, rng) for spec in scheduled_messages(run.can)]
+
+
+def ordered_frames(encoded: list[EncodedMessage]) -> Iterator[can.Message]:
+    """The frames of ``encoded`` in log-timestamp order (absolute Unix s, CAN clock); frames of one
+    instant in the order of ``encoded``."""
+    if not encoded:
+        return
+    stamps, which, rows = interleave([e.stamps_ns for e in encoded])
+    for time_ns, index, row in zip(stamps.tolist(), which.tolist(), rows.tolist(), strict=True):
+        message = encoded[index]
+        yield can.Message(
             timestamp=time_ns / _NS_PER_S,
             arbitration_id=message.frame_id,
-            is_extended_id=message.is_extended_frame,
-            data=data,
-            dlc=message.length,
+            is_extended_id=message.is_extended,
+            data=message.data[row],
+            dlc=message.dlc,
             channel=CAN_CHANNEL,
             is_rx=True,
             check=True,
         )
-        frames.append(_Frame(time_ns, order, frame))
-    return frames
 
 
 def encode_frames(run: SimulatedRun, db: Database | None = None) -> list[can.Message]:
     """All frames of the run, sorted by log timestamp (absolute Unix s, CAN clock)."""
-    db = db or vehicle_dbc()
-    frames = [f for order, spec in enumerate(MESSAGES) for f in _message_frames(run, db, spec, order)]
-    frames.sort(key=lambda f: (f.time_ns, f.order))
-    return [f.message for f in frames]
+    return list(ordered_frames(encode_messages(run, db)))
 
 
 def write_dbc(path: Path) -> Path:
@@ -300,7 +358,7 @@ def write_dbc(path: Path) -> Path:
     return path
 
 
-def write_blf(frames: list[can.Message], path: Path) -> Path:
+def write_blf(frames: Iterable[can.Message], path: Path) -> Path:
     """Write frames as a Vector BLF log (absolute timestamps; header times from the frames)."""
     with atomic_path(path) as tmp, can.BLFWriter(tmp) as writer:
         for frame in frames:
@@ -308,13 +366,13 @@ def write_blf(frames: list[can.Message], path: Path) -> Path:
     return path
 
 
-def _asc_start_s(frames: list[can.Message]) -> float:
+def _asc_start_s(first: can.Message | None) -> float:
     """Measurement start for the ASC header: the first frame's time floored to the ms, Unix s.
 
     The ASC header date has ms resolution and frame times are relative to it, so starting on a
     whole ms keeps the absolute frame times exact to the µs of the frame lines.
     """
-    first_ns = round(frames[0].timestamp * _NS_PER_S) if frames else 0
+    first_ns = round(first.timestamp * _NS_PER_S) if first is not None else 0
     return (first_ns // 1_000_000) / 1000
 
 
@@ -340,16 +398,18 @@ def _set_asc_header_dates(path: Path, start_s: float) -> None:
     path.write_text("".join(lines), encoding="utf-8")
 
 
-def write_asc(frames: list[can.Message], path: Path) -> Path:
+def write_asc(frames: Iterable[can.Message], path: Path) -> Path:
     """Write frames as a Vector ASC log (hex, times relative to the ms-aligned start).
 
     The ASC dates are local time, as python-can (and CANoe) write and read them.
     """
+    frames = iter(frames)
+    first = next(frames, None)
     with atomic_path(path) as tmp:
-        start_s = _asc_start_s(frames)
+        start_s = _asc_start_s(first)
         with can.ASCWriter(tmp) as writer:
             writer.log_event(f"Trigger: bus 1 vehicle CAN, database {DBC_FILE_NAME}", start_s)
-            for frame in frames:
+            for frame in itertools.chain([first] if first is not None else [], frames):
                 writer.on_message_received(frame)
         _set_asc_header_dates(tmp, start_s)
     return path
@@ -363,8 +423,8 @@ def write_can(run: SimulatedRun, run_dir: Path) -> list[Path]:
     dbc_path = write_dbc(run_dir / DBC_FILE_NAME)
     log_path = run_dir / CAN_FILE_NAMES[fmt]
     try:
-        frames = encode_frames(run)
-    except (ValueError, KeyError, cantools.database.EncodeError) as exc:
+        encoded = encode_messages(run)
+    except (ValueError, KeyError) as exc:
         raise WriterError(log_path, f"cannot encode the vehicle signals: {exc}") from exc
     writer = write_blf if fmt == "blf" else write_asc
-    return [dbc_path, writer(frames, log_path)]
+    return [dbc_path, writer(ordered_frames(encoded), log_path)]

@@ -6,21 +6,27 @@ carries the :class:`~datasets.model.VehicleBus` signals at its true time (interp
 MCAP log / publish times and bag record times are that time plus ``run.clock_offsets_s["nav"]``,
 Unix epoch ns.
 
-Messages are built once as nested dicts with ROS 2 field names (``header.seq`` is kept for ROS 1
-and ignored by the ROS 2 encoder), encoded to CDR by mcap-ros2-support for MCAP or converted to
-rosbags ROS 1 message objects for the bag.
+The messages of a topic are built at once as nested dicts of columns with ROS 2 field names
+(``header.seq`` is kept for ROS 1 and left out of CDR, which has no such field): encoded to CDR as
+whole columns for MCAP (:mod:`datasets.writers.cdr`, the bytes mcap-ros2-support's encoder writes)
+and written with the mcap library as mcap-ros2-support's writer does, or converted message by
+message to rosbags ROS 1 message objects for the bag.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import mcap_ros2
 import numpy as np
-from mcap_ros2.writer import Writer as McapRos2Writer
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import LIBRARY_IDENTIFIER as MCAP_LIBRARY
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 from rosbags.interfaces import Nodetype
 from rosbags.rosbag1 import Writer as Bag1Writer
 from rosbags.typesys import Stores, get_typestore
@@ -29,9 +35,11 @@ from rosbags.typesys.store import Typestore
 from datasets.errors import WriterError
 from datasets.model import SimulatedRun
 from datasets.writers.atomic import atomic_path
-from datasets.writers.sampling import epoch_ns, frame_times_s, sample_signals, vehicle_duration_s
+from datasets.writers.cdr import Columns, encode_cdr
+from datasets.writers.sampling import epoch_ns, frame_times_s, interleave, sample_signals, vehicle_duration_s
 
 NAV_FILE_NAMES: dict[str, str] = {"mcap": "nav.mcap", "ros1": "nav.bag"}
+MCAP_CHUNK_BYTES = 1024 * 1024
 
 # Reference point of the test area's local east/north coordinates (WGS84).
 REFERENCE_LAT_DEG = 37.2296
@@ -76,48 +84,49 @@ def local_to_geodetic(east_m: np.ndarray, north_m: np.ndarray) -> tuple[np.ndarr
     return lat, lon
 
 
-def _header(stamp_ns: int, frame_id: str, seq: int) -> Message:
-    """``std_msgs/Header`` from a Unix epoch ns stamp."""
-    sec, nanosec = divmod(stamp_ns, _NS_PER_S)
-    return {"seq": seq, "stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame_id}
+def _header(stamps_ns: np.ndarray, frame_id: str) -> Columns:
+    """``std_msgs/Header`` columns from Unix epoch ns stamps (``seq`` counts the topic's messages)."""
+    sec, nanosec = np.divmod(stamps_ns, _NS_PER_S)
+    return {"seq": np.arange(len(stamps_ns)), "stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame_id}
 
 
-def _imu(v: dict[str, list[float]], k: int, stamp_ns: int) -> Message:
+def _imu(v: dict[str, np.ndarray], stamps_ns: np.ndarray) -> Columns:
     """``sensor_msgs/Imu``: specific force m/s^2, body rates rad/s, orientation from the heading."""
-    half_yaw = 0.5 * v["yaw_rad"][k]
+    half_yaw = 0.5 * v["yaw_rad"]
     return {
-        "header": _header(stamp_ns, "imu_link", k),
-        "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(half_yaw), "w": math.cos(half_yaw)},
+        "header": _header(stamps_ns, "imu_link"),
+        "orientation": {"x": 0.0, "y": 0.0, "z": np.sin(half_yaw), "w": np.cos(half_yaw)},
         "orientation_covariance": diagonal(_ORIENTATION_COV),
         "angular_velocity": {
-            "x": v["roll_rate_rad_s"][k],
-            "y": v["pitch_rate_rad_s"][k],
-            "z": v["yaw_rate_rad_s"][k],
+            "x": v["roll_rate_rad_s"],
+            "y": v["pitch_rate_rad_s"],
+            "z": v["yaw_rate_rad_s"],
         },
         "angular_velocity_covariance": diagonal(_ANGULAR_VELOCITY_COV),
-        "linear_acceleration": {"x": v["ax_m_s2"][k], "y": v["ay_m_s2"][k], "z": v["az_m_s2"][k]},
+        "linear_acceleration": {"x": v["ax_m_s2"], "y": v["ay_m_s2"], "z": v["az_m_s2"]},
         "linear_acceleration_covariance": diagonal(_LINEAR_ACCELERATION_COV),
     }
 
 
-def _velocity(v: dict[str, list[float]], k: int, stamp_ns: int) -> Message:
+def _velocity(v: dict[str, np.ndarray], stamps_ns: np.ndarray) -> Columns:
     """``geometry_msgs/TwistStamped``: ground speed m/s along x, yaw rate rad/s about z."""
     return {
-        "header": _header(stamp_ns, "vbox", k),
+        "header": _header(stamps_ns, "vbox"),
         "twist": {
-            "linear": {"x": v["speed_m_s"][k], "y": 0.0, "z": 0.0},
-            "angular": {"x": 0.0, "y": 0.0, "z": v["yaw_rate_rad_s"][k]},
+            "linear": {"x": v["speed_m_s"], "y": 0.0, "z": 0.0},
+            "angular": {"x": 0.0, "y": 0.0, "z": v["yaw_rate_rad_s"]},
         },
     }
 
 
-def _fix(v: dict[str, list[float]], k: int, stamp_ns: int) -> Message:
+def _fix(v: dict[str, np.ndarray], stamps_ns: np.ndarray) -> Columns:
     """``sensor_msgs/NavSatFix``: latitude / longitude deg, altitude m."""
+    latitude, longitude = local_to_geodetic(v["pos_x_m"], v["pos_y_m"])
     return {
-        "header": _header(stamp_ns, "gps", k),
+        "header": _header(stamps_ns, "gps"),
         "status": {"status": _STATUS_FIX, "service": _SERVICE_GPS},
-        "latitude": v["latitude_deg"][k],
-        "longitude": v["longitude_deg"][k],
+        "latitude": latitude,
+        "longitude": longitude,
         "altitude": REFERENCE_ALT_M,
         "position_covariance": diagonal(_POSITION_COV),
         "position_covariance_type": _COVARIANCE_TYPE_DIAGONAL_KNOWN,
@@ -126,12 +135,13 @@ def _fix(v: dict[str, list[float]], k: int, stamp_ns: int) -> Message:
 
 @dataclass(frozen=True)
 class Topic:
-    """One published topic: name, rosbags-normalised type name, rate (Hz) and message builder."""
+    """One published topic: name, rosbags-normalised type name, rate (Hz) and the builder of its
+    message columns from the vehicle signals at the message times and their stamps (Unix ns)."""
 
     name: str
     msgtype: str
     rate_hz: float
-    build: Callable[[dict[str, list[float]], int, int], Message]
+    build: Callable[[dict[str, np.ndarray], np.ndarray], Columns]
 
 
 TOPICS: tuple[Topic, ...] = (
@@ -142,50 +152,71 @@ TOPICS: tuple[Topic, ...] = (
 
 
 @dataclass(frozen=True)
-class NavRecord:
-    """One message to log: topic index, Unix epoch ns and the message as a nested dict."""
+class TopicMessages:
+    """Every message of one topic: Unix epoch ns stamps and the message columns."""
 
-    time_ns: int
-    topic: int
-    message: Message
+    stamps_ns: np.ndarray
+    columns: Columns
 
 
-def nav_records(run: SimulatedRun) -> list[NavRecord]:
-    """Every message of every topic, sorted by time (then topic)."""
+def topic_messages(run: SimulatedRun) -> list[TopicMessages]:
+    """The messages of each topic of :data:`TOPICS`, in that order."""
     vehicle = run.vehicle
     offset_s = run.clock_offsets_s.get("nav", 0.0)
-    records: list[NavRecord] = []
-    for index, topic in enumerate(TOPICS):
+    out = []
+    for topic in TOPICS:
         times = frame_times_s(vehicle_duration_s(vehicle), topic.rate_hz, 0.0)
-        sampled = sample_signals(vehicle, times)
-        lat, lon = local_to_geodetic(sampled["pos_x_m"], sampled["pos_y_m"])
-        columns = {key: np.asarray(arr, dtype=np.float64).tolist() for key, arr in sampled.items()}
-        columns["latitude_deg"], columns["longitude_deg"] = lat.tolist(), lon.tolist()
-        stamps = epoch_ns(vehicle.start_time_ns, times, offset_s).tolist()
-        records.extend(NavRecord(t, index, topic.build(columns, k, t)) for k, t in enumerate(stamps))
-    records.sort(key=lambda r: (r.time_ns, r.topic))
-    return records
+        stamps = epoch_ns(vehicle.start_time_ns, times, offset_s)
+        out.append(TopicMessages(stamps, topic.build(sample_signals(vehicle, times), stamps)))
+    return out
+
+
+def log_order(topics: list[TopicMessages]) -> Iterator[tuple[int, int, int]]:
+    """(stamp ns, topic index, message index) of every message as Python ints, by time, then topic."""
+    return zip(*(a.tolist() for a in interleave([t.stamps_ns for t in topics])), strict=True)
+
+
+def message_at(columns: Columns, row: int) -> Message:
+    """Message ``row`` of the columns as a nested dict of Python values (constants as they are)."""
+    return {
+        k: message_at(v, row) if isinstance(v, dict) else v[row].item() if isinstance(v, np.ndarray) else v
+        for k, v in columns.items()
+    }
 
 
 def write_mcap(run: SimulatedRun, path: Path) -> Path:
-    """Write the nav topics as MCAP (ROS 2 profile, CDR, ``ros2msg`` schemas from rosbags Humble)."""
+    """Write the nav topics as MCAP (ROS 2 profile, CDR, ``ros2msg`` schemas from rosbags Humble),
+    as mcap-ros2-support's writer does (same library string, chunks and compression)."""
     typestore = get_typestore(Stores.ROS2_HUMBLE)
     with atomic_path(path) as tmp:
-        records = nav_records(run)
+        topics = topic_messages(run)
+        payloads = [
+            encode_cdr(typestore, t.msgtype, m.columns, len(m.stamps_ns))
+            for t, m in zip(TOPICS, topics, strict=True)
+        ]
         with tmp.open("wb") as handle:
-            writer = McapRos2Writer(handle)
+            writer = McapWriter(handle, chunk_size=MCAP_CHUNK_BYTES, compression=CompressionType.ZSTD)
+            writer.start(profile="ros2", library=f"{MCAP_LIBRARY} mcap-ros2-support/{mcap_ros2.__version__}")
             schemas = [
-                writer.register_msgdef(t.msgtype, typestore.generate_msgdef(t.msgtype, ros_version=2)[0])
+                writer.register_schema(
+                    t.msgtype,
+                    SchemaEncoding.ROS2,
+                    typestore.generate_msgdef(t.msgtype, ros_version=2)[0].encode(),
+                )
                 for t in TOPICS
             ]
-            for record in records:
-                writer.write_message(
-                    TOPICS[record.topic].name,
-                    schemas[record.topic],
-                    record.message,
-                    log_time=record.time_ns,
-                    publish_time=record.time_ns,
-                    sequence=record.message["header"]["seq"],
+            channels: dict[int, int] = {}
+            for stamp, index, row in log_order(topics):
+                if index not in channels:  # registered at the topic's first message
+                    channels[index] = writer.register_channel(
+                        TOPICS[index].name, MessageEncoding.CDR, schemas[index]
+                    )
+                writer.add_message(
+                    channels[index],
+                    log_time=stamp,
+                    data=payloads[index][row],
+                    publish_time=stamp,
+                    sequence=row,
                 )
             writer.finish()
     return path
@@ -213,13 +244,13 @@ def write_ros1_bag(run: SimulatedRun, path: Path) -> Path:
     """Write the nav topics as a ROS 1 bag (v2.0, uncompressed, rosbags Noetic type store)."""
     typestore = get_typestore(Stores.ROS1_NOETIC)
     with atomic_path(path) as tmp:
-        records = nav_records(run)
+        topics = topic_messages(run)
         with Bag1Writer(tmp) as writer:
             connections = [writer.add_connection(t.name, t.msgtype, typestore=typestore) for t in TOPICS]
-            for record in records:
-                msgtype = TOPICS[record.topic].msgtype
-                data = typestore.serialize_ros1(ros1_message(typestore, msgtype, record.message), msgtype)
-                writer.write(connections[record.topic], record.time_ns, data)
+            for stamp, index, row in log_order(topics):
+                msgtype = TOPICS[index].msgtype
+                message = ros1_message(typestore, msgtype, message_at(topics[index].columns, row))
+                writer.write(connections[index], stamp, typestore.serialize_ros1(message, msgtype))
     return path
 
 

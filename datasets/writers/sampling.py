@@ -50,3 +50,13 @@ def epoch_ns(start_time_ns: int, times_s: np.ndarray, offset_s: float) -> np.nda
     ``times_s`` are seconds after ``start_time_ns`` (true clock).
     """
     return int(start_time_ns) + np.rint((np.asarray(times_s) + offset_s) * 1e9).astype(np.int64)
+
+
+def interleave(stamps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Merge the time-ordered stamps of several sources into one log order: (stamp, source index,
+    index within the source) of every item, by stamp, then source."""
+    merged = np.concatenate(stamps)
+    source = np.concatenate([np.full(len(s), i) for i, s in enumerate(stamps)])
+    within = np.concatenate([np.arange(len(s)) for s in stamps])
+    order = np.lexsort((source, merged))
+    return merged[order], source[order], within[order]
