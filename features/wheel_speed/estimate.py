@@ -27,6 +27,9 @@ METHOD_RELATIVE = "relative_speed"  # seed 000 §2.1: the static indicators and 
 METHOD_FRICTION = "rfi"  # seed 002 §2
 AVI_VARIANCE = (3e-4) ** 2  # variance of the smoothed GPS mean-radius deviation (1)
 SIDE_MERGE_S = 3.0  # both sides changing surface within this: one vehicle-wide change, s
+# a surface class is taken where the slope is known well (var(1/k) below ``settled_inv_slope_var``)
+# or just after the change detector fired (the filter jumped: within its settling time and this)
+ALARM_WINDOW_S = 2.0
 ALARM_COLUMNS = ("wheel", "event", "detected_ns", "estimate", "method", "surface")
 ALARM_UNITS = {"detected_ns": "ns", "estimate": "1"}
 
@@ -90,14 +93,11 @@ def estimate(series: Mapping[str, RoleSeries], vehicle: Vehicle, params: WheelSp
     sides, mu, has_engine = _rfi(sig, speeds, vehicle, params)
     axle = "rear" if vehicle.driven_axle == "rear" else "front"
     slip_free = dict(speeds)
-    for side, fr in sides.items():
-        driven_wheel, _ = friction.side_wheels(side, axle)
-        inv_slope = (
-            np.clip(np.nan_to_num(fr.filter.x1, nan=1.0 / friction.DRY_SLIP_SLOPE), *friction.INV_SLOPE_RANGE)
-            if has_engine
-            else 0.0
-        )
-        slip_free[driven_wheel] = speeds[driven_wheel] / (1.0 + mu * inv_slope)
+    if has_engine:
+        inv_slopes = friction.inv_slopes_to_divide(sides["left"].filter.x1, sides["right"].filter.x1)
+        for side in friction.SIDES:
+            driven_wheel, _ = friction.side_wheels(side, axle)
+            slip_free[driven_wheel] = speeds[driven_wheel] / (1.0 + mu * inv_slopes[side])
     axles = {name: radius.axle_filter(slip_free, name, sig.ay, sig.decide, params) for name in radius.AXLES}
     corrected = dict(slip_free)
     for name, (left, right) in radius.AXLES.items():
@@ -144,11 +144,15 @@ def estimate(series: Mapping[str, RoleSeries], vehicle: Vehicle, params: WheelSp
     named = relative.eliminate(residuals, params.residual_warn)
 
     alarms = _pressure_alarms(loss, mean_change is not None, sig, end, params)
-    alarms += _relative_alarms(named, residuals, shares, sig, end, params)
+    # the seed-000 indicators compare the wheels with each other: while all four have lost (the
+    # GPS says so) a front-rear difference is the loads', not a deflated pair's, and none is taken
+    floor = np.nanmin(np.vstack([loss[w] for w in WHEELS]), axis=0) if mean_change is not None else None
+    relative_ok = sig.decide if floor is None else sig.decide & ~(np.nan_to_num(floor) >= params.clear_loss)
+    alarms += _relative_alarms(named, residuals, shares, relative_ok, end, params)
     surfaces, _slopes, changes = (
         _surfaces(sides, calibration, end, params) if has_engine else ({}, {}, ([], []))
     )
-    alarms += _friction_alarms(*changes, axle, params)
+    alarms += _friction_alarms(*changes, axle, params, loss)
     alarms.sort(key=lambda a: (a.index, a.event, a.wheel, a.method))
 
     columns: dict[str, np.ndarray] = {
@@ -222,18 +226,19 @@ def _relative_alarms(
     named: Mapping[str, np.ndarray],
     residuals: relative.Residuals,
     shares: Mapping[str, float],
-    sig: DriveSignals,
+    use: np.ndarray,
     first: int,
     params: WheelSpeedParams,
 ) -> list[Alarm]:
-    """Deflation alarms of the seed-000 elimination: a wheel named for ``hold_s``; the estimate is
-    the loss its relative speed means for one deflated wheel (3/4 of its radius change)."""
+    """Deflation alarms of the seed-000 elimination: a wheel named for ``hold_s`` of the ``use``
+    steps; the estimate is the loss its relative speed means for one deflated wheel (3/4 of its
+    radius change)."""
     if first < 0:
         return []
     hold = max(1, round(params.hold_s / params.step_s))
     alarms = []
     for w in WHEELS:
-        for onset in decision.onsets(named[w].astype(float), 0.5, 0.5, sig.decide, hold, first):
+        for onset in decision.onsets(named[w].astype(float), 0.5, 0.5, use, hold, first):
             rel = float(residuals.relative[w][onset.index])
             estimate = rel / 0.75 / (params.radius_per_loss * shares[w])
             alarms.append(Alarm(w, EVENT_DEFLATION, onset.index, estimate, METHOD_RELATIVE))
@@ -253,6 +258,7 @@ def _surfaces(
     slow: list[friction.SurfaceChange] = []
     hold = max(1, round(params.settle_s / params.step_s))
     side_hold = max(1, round(params.side_settle_s / params.step_s))
+    after_alarm = hold + round(ALARM_WINDOW_S / params.step_s)
     for side, fr in sides.items():
         slope = fr.slip_slope
         n = len(slope)
@@ -266,9 +272,21 @@ def _surfaces(
         classes = friction.surface_class(slope, nominal[side], params)
         classes[:end] = ""
         surfaces[side] = classes
-        quick += friction.surface_changes(side, classes, slope, fr.use, hold)
-        slow += friction.surface_changes(side, classes, slope, fr.use, side_hold)
+        known = fr.use & (fr.filter.var1 < params.settled_inv_slope_var)
+        # both sides jumping at once is evidence enough right after the change detector fired; one
+        # side alone (a deflated driven wheel looks alike at constant traction) needs a known slope
+        quick += friction.surface_changes(
+            side, classes, slope, known | (fr.use & _recent(fr.filter.alarm, after_alarm)), hold
+        )
+        slow += friction.surface_changes(side, classes, slope, known, side_hold)
     return surfaces, nominal, (quick, slow)
+
+
+def _recent(alarm: np.ndarray, steps: int) -> np.ndarray:
+    """Steps at most ``steps`` after an alarm (the alarm's step included)."""
+    count = np.cumsum(alarm.astype(np.int64))
+    before = np.concatenate([np.zeros(steps + 1, dtype=np.int64), count[: -steps - 1]])[: len(count)]
+    return count - before > 0
 
 
 def _friction_alarms(
@@ -276,10 +294,12 @@ def _friction_alarms(
     slow: list[friction.SurfaceChange],
     axle: str,
     params: WheelSpeedParams,
+    loss: Mapping[str, np.ndarray],
 ) -> list[Alarm]:
     """One vehicle-wide alarm where both sides change to the same surface within ``SIDE_MERGE_S``
     (``quick``: the changes that held ``settle_s``); one row for each wheel of a side whose change
-    held ``side_settle_s`` (``slow``) without the other side following (split friction)."""
+    held ``side_settle_s`` (``slow``) without the other side following (split friction), unless a
+    wheel of that side is losing pressure (its radius change, not the road, moved the slip)."""
     alarms: list[Alarm] = []
     merge = round(SIDE_MERGE_S / params.step_s)
     wide: list[tuple[int, str]] = []
@@ -309,7 +329,10 @@ def _friction_alarms(
     for change in slow:
         if any(surface == change.surface and 0 <= change.index - index <= window for index, surface in wide):
             continue
-        for wheel in friction.side_wheels(change.side, axle):
+        wheels = friction.side_wheels(change.side, axle)
+        if any(np.nan_to_num(loss[w][change.index]) >= params.clear_loss for w in wheels):
+            continue
+        for wheel in wheels:
             alarms.append(
                 Alarm(wheel, EVENT_FRICTION, change.index, change.slope, METHOD_FRICTION, change.surface)
             )

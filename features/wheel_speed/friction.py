@@ -25,6 +25,7 @@ SIDES = ("left", "right")
 SURFACES = ("asphalt", "gravel", "snow")
 DRY_SLIP_SLOPE = 30.0  # the filter's starting slope before it has learned one (1)
 INV_SLOPE_RANGE = (1.0 / 80.0, 1.0 / 3.0)  # plausible 1/k when the slip is divided out (ice to new tire)
+SPLIT_INV_SLOPE = 0.015  # sides whose 1/k differ by more are on different surfaces (split friction)
 
 
 @dataclass(frozen=True)
@@ -105,15 +106,29 @@ def side_friction(
     return SideFriction(side, slip, mu, ok, filt)
 
 
+def inv_slopes_to_divide(left: np.ndarray, right: np.ndarray) -> dict[str, np.ndarray]:
+    """The 1/k each side's driven-wheel slip is divided out with: both sides' mean where they agree
+    within :data:`SPLIT_INV_SLOPE` (one surface: the mean halves the noise and keeps it out of the
+    left-right difference), each side's own where they do not (split friction); clipped to
+    :data:`INV_SLOPE_RANGE`, the starting slope where unknown."""
+    default = 1.0 / DRY_SLIP_SLOPE
+    a = np.clip(np.nan_to_num(left, nan=default), *INV_SLOPE_RANGE)
+    b = np.clip(np.nan_to_num(right, nan=default), *INV_SLOPE_RANGE)
+    same = np.abs(a - b) < SPLIT_INV_SLOPE
+    mean = 0.5 * (a + b)
+    return {"left": np.where(same, mean, a), "right": np.where(same, mean, b)}
+
+
 def surface_class(slope: np.ndarray, nominal_slope: float, params: WheelSpeedParams) -> np.ndarray:
     """The surface of each step from the slip slope relative to the calibrated (dry asphalt) one:
-    ``asphalt``, ``gravel``, ``snow``; ``""`` where unknown (no calibration, no estimate)."""
-    ratio = (
-        slope / nominal_slope
-        if np.isfinite(nominal_slope) and nominal_slope > 0
-        else np.full(len(slope), np.nan)
-    )
-    out = np.full(len(slope), "", dtype=object)
+    ``asphalt``, ``gravel``, ``snow``; ``""`` where unknown (no calibration, no estimate, or a slope
+    outside :data:`INV_SLOPE_RANGE`, which the filter passes through while it re-converges)."""
+    n = len(slope)
+    if not (np.isfinite(nominal_slope) and nominal_slope > 0):
+        return np.full(n, "", dtype=object)
+    plausible = (slope >= 1.0 / INV_SLOPE_RANGE[1]) & (slope <= 1.0 / INV_SLOPE_RANGE[0])
+    ratio = np.where(plausible, slope / nominal_slope, np.nan)
+    out = np.full(n, "", dtype=object)
     out[ratio >= params.gravel_below] = SURFACES[0]
     out[(ratio < params.gravel_below) & (ratio >= params.snow_below)] = SURFACES[1]
     out[ratio < params.snow_below] = SURFACES[2]

@@ -56,7 +56,7 @@ class WheelSpeedParams:
     # wheel speeds spread more than this share from their mean (ABS/ESP intervention or wheel spin)
     min_speed_m_s: float = 8.0
     max_ax_m_s2: float = 1.5
-    max_ay_m_s2: float = 2.0
+    max_ay_m_s2: float = 1.5
     max_brake_pa: float = 3.0e5
     max_wheel_spread: float = 0.03
     # load sensitivity of the rolling radius (relative radius change per N of load, 1/N) and the
@@ -65,31 +65,31 @@ class WheelSpeedParams:
     radius_per_loss: float = 0.018
     drivetrain_efficiency: float = 0.92
     # RFI Kalman filter (state 1/k, delta): random-walk variances per step and the slip noise
-    q_inv_slope: float = 1e-6
+    q_inv_slope: float = 1e-8
     q_offset: float = 1e-11
     r_slip: float = 4e-7
     # change detection: two-sided CUSUM of normalised innovations, drift and threshold (1)
-    cusum_drift: float = 0.6
-    cusum_threshold: float = 6.0
-    reset_inv_slope_var: float = 4e-3  # the 1/k variance the filter is reset to after an alarm
-    reset_offset_var: float = 1e-6  # ... and the offset's variance
+    cusum_drift: float = 0.8
+    cusum_threshold: float = 8.0
+    reset_inv_slope_var: float = 2.5e-3  # the 1/k variance the filter is reset to after an alarm
+    reset_offset_var: float = 1e-7  # ... and the offset's variance
+    settled_inv_slope_var: float = 2.25e-4  # a surface is classed only where var(1/k) is below this
     settle_s: float = 1.5  # a new surface class on both sides is taken once it has held this long, s
-    side_settle_s: float = (
-        10.0  # ... on one side only (split friction; a sudden deflation looks alike at first)
-    )
+    # ... on one side only (split friction; a sudden deflation of a driven wheel looks alike at first)
+    side_settle_s: float = 5.0
     # surface classes: slip slope relative to the calibrated (dry asphalt) slope, class boundaries
-    gravel_below: float = 0.75
-    snow_below: float = 0.4
+    gravel_below: float = 0.7
+    snow_below: float = 0.38
     # radius differences (HPY per axle, AVI) and the per-wheel decision
-    q_delta: float = 2e-11
+    q_delta: float = 2e-12
     q_load: float = 1e-16
     r_axle: float = 1e-7
     avi_time_constant_s: float = 60.0
     warn_loss: float = 0.10  # an alarm when the estimated loss stays above this fraction ...
     clear_loss: float = 0.05  # ... and it clears below this one (hysteresis)
     hold_s: float = 5.0  # ... for this long, s
-    diffusion_loss: float = 0.15  # all four wheels: the mean loss that raises a diffusion alarm
-    residual_time_constant_s: float = 8.0  # low-pass of the seed-000 residuals, s
+    diffusion_loss: float = 0.15  # all four wheels: the least loss among them that raises a diffusion alarm
+    residual_time_constant_s: float = 15.0  # low-pass of the seed-000 residuals, s
     residual_warn: float = 0.0012  # relative-speed residual that marks a wheel as deflated (1)
     residual_clear: float = 0.0006
 

@@ -8,10 +8,11 @@ faster. Each indicator is taken relative to its value at the calibration and low
 - diagonal difference ((omega_FL + omega_RR) - (omega_FR + omega_RL)) / sum omega (eq. 3);
 - neighbour ratios omega_i / omega_j - 1 for the front, rear, left and right pairs (eq. 4).
 
-The elimination (seed 000, the discussion of figs. 9-11): a pair that deviates clears its slower wheel
-and suspects its faster one; a wheel in no deviating pair is cleared; the diagonal difference must have
-the sign of the suspects' diagonal (FL/RR positive, FR/RL negative; near zero for two wheels on one
-axle or one side); the relative speed of each suspect must be above the threshold. Two wheels are
+The elimination (seed 000, the discussion of figs. 9-11): a pair that deviates suspects its faster
+wheel and, when it deviates clearly (twice the threshold), clears its slower one; a wheel in no
+deviating pair is cleared; the diagonal difference must have the sign of the suspects' diagonal (FL/RR
+positive, FR/RL negative; small for two wheels on one axle or one side); the relative speed of each
+suspect must be above the threshold. Two wheels are
 named when two suspects survive.
 """
 
@@ -28,6 +29,7 @@ from features.wheel_speed.grid import WHEELS
 PAIRS = {"front": ("FL", "FR"), "rear": ("RL", "RR"), "left": ("FL", "RL"), "right": ("FR", "RR")}
 DIAGONAL_SIGN = {"FL": 1.0, "RR": 1.0, "FR": -1.0, "RL": -1.0}
 DIAGONAL_PARTNER = {"FL": "RR", "RR": "FL", "FR": "RL", "RL": "FR"}
+CLEAR_FACTOR = 2.0  # a pair clears its slower wheel beyond this many warn thresholds
 
 
 @dataclass(frozen=True)
@@ -100,12 +102,15 @@ def eliminate(res: Residuals, warn: float) -> dict[str, np.ndarray]:
     in_pair = {w: np.zeros(n, dtype=bool) for w in WHEELS}
     for name, (a, b) in PAIRS.items():
         ratio = np.nan_to_num(res.ratios[name])
-        faster_a = ratio > warn
-        faster_b = ratio < -warn
+        faster_a, faster_b = ratio > warn, ratio < -warn
         suspect[a] |= faster_a
-        cleared[b] |= faster_a
         suspect[b] |= faster_b
-        cleared[a] |= faster_b
+        # a pair clears its slower wheel only when it deviates by more than one deflated wheel of
+        # the pair's own could explain with the other deflated too: a front tire loses about 1.6
+        # times the radius of a rear one for the same loss (its load), so two deflated wheels on one
+        # side still differ by a third of a deviation
+        cleared[b] |= ratio > CLEAR_FACTOR * warn
+        cleared[a] |= ratio < -CLEAR_FACTOR * warn
         in_pair[a] |= faster_a | faster_b
         in_pair[b] |= faster_a | faster_b
     named = {w: suspect[w] & ~cleared[w] & in_pair[w] for w in WHEELS}
@@ -118,7 +123,7 @@ def eliminate(res: Residuals, warn: float) -> dict[str, np.ndarray]:
         # one wheel: the diagonal shows a quarter of its ratio's deviation, with its sign; two on a
         # diagonal: half; two on one axle or one side: none
         on_diagonal = named[DIAGONAL_PARTNER[w]]
-        pair_ok = np.where(on_diagonal, sign > 0.25 * warn, np.abs(diagonal) < 0.12 * warn)
+        pair_ok = np.where(on_diagonal, sign > 0.25 * warn, np.abs(diagonal) < 0.5 * warn)
         relative_ok = np.nan_to_num(res.relative[w]) > np.where(pair, 0.4, 0.5) * warn
         decided[w] = named[w] & relative_ok & ((single & (sign > 0.12 * warn)) | (pair & pair_ok))
     return decided
