@@ -20,6 +20,7 @@ from features.wheel_speed.params import Vehicle, WheelSpeedParams
 from features.wheel_speed.signals import VEHICLE_ROLES
 
 WHEELS = ("FL", "FR", "RL", "RR")
+CALIBRATED_KEY = b"calibrated_ns"  # wheel_speed table metadata: end of the calibration, ns ("": none)
 
 
 def compute(data: RoleData, wheel: str, context: FamilyContext) -> dict[str, pa.Table]:
@@ -34,24 +35,32 @@ def compute(data: RoleData, wheel: str, context: FamilyContext) -> dict[str, pa.
     relative = series[names[0]].relative_time
     result = estimate.estimate(series, vehicle, params)
     clock = {b"time_reference": b"relative" if relative else b"unix"}
+    calibration = {
+        CALIBRATED_KEY: b"" if result.calibrated_ns is None else str(result.calibrated_ns).encode()
+    }
     return {
-        "wheel_speed": result.steps.replace_schema_metadata(clock),
+        "wheel_speed": result.steps.replace_schema_metadata({**clock, **calibration}),
         "tpms_alarms": result.alarms.replace_schema_metadata(clock),
     }
 
 
 def summary(tables: Mapping[str, pa.Table]) -> str:
-    """``6012 steps, 2 alarms (deflation FL, friction_change)``."""
+    """``2999 steps, 3 alarms (2 deflation FL; 1 friction_change)``: the alarms counted per event,
+    with the wheels a deflation named."""
     alarms = tables["tpms_alarms"]
-    events = [
-        f"{event} {wheel}".strip()
-        for event, wheel in zip(
-            alarms.column("event").to_pylist(), alarms.column("wheel").to_pylist(), strict=True
-        )
-    ]
-    steps = tables["wheel_speed"].num_rows
-    listed = f" ({', '.join(events)})" if events else ""
-    return f"{steps} steps, {len(events)} alarm{'s' if len(events) != 1 else ''}{listed}"
+    events = alarms.column("event").to_pylist()
+    wheels = alarms.column("wheel").to_pylist()
+    parts = []
+    for event in dict.fromkeys(events):
+        named = sorted({w for e, w in zip(events, wheels, strict=True) if e == event and w})
+        text = f"{events.count(event)} {event}"
+        parts.append(text + (f" {', '.join(named)}" if event == "deflation" and named else ""))
+    table = tables["wheel_speed"]
+    listed = f" ({'; '.join(parts)})" if parts else ""
+    text = f"{table.num_rows} steps, {len(events)} alarm{'s' if len(events) != 1 else ''}{listed}"
+    if not (table.schema.metadata or {}).get(CALIBRATED_KEY):
+        text += "; no pressure decision: less driving than the calibration needs"
+    return text
 
 
 FAMILY = Family(

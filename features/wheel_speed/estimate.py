@@ -36,8 +36,11 @@ ALARM_UNITS = {"detected_ns": "ns", "estimate": "1"}
 
 @dataclass(frozen=True)
 class Estimate:
+    """The two tables, and when the calibration ended (ns, None: the run is too short for one)."""
+
     steps: pa.Table
     alarms: pa.Table
+    calibrated_ns: int | None = None
 
 
 @dataclass(frozen=True)
@@ -146,7 +149,7 @@ def estimate(series: Mapping[str, RoleSeries], vehicle: Vehicle, params: WheelSp
     alarms = _pressure_alarms(loss, mean_change is not None, sig, end, params)
     # the seed-000 indicators compare the wheels with each other: while all four have lost (the
     # GPS says so) a front-rear difference is the loads', not a deflated pair's, and none is taken
-    floor = np.nanmin(np.vstack([loss[w] for w in WHEELS]), axis=0) if mean_change is not None else None
+    floor = np.fmin.reduce(np.vstack([loss[w] for w in WHEELS]), axis=0) if mean_change is not None else None
     relative_ok = sig.decide if floor is None else sig.decide & ~(np.nan_to_num(floor) >= params.clear_loss)
     alarms += _relative_alarms(named, residuals, shares, relative_ok, end, params)
     surfaces, _slopes, changes = (
@@ -192,7 +195,8 @@ def estimate(series: Mapping[str, RoleSeries], vehicle: Vehicle, params: WheelSp
     for name in columns:
         units.setdefault(name, "1")
     steps = to_arrow(columns, units)
-    return Estimate(steps, _alarm_table(alarms, sig.grid.centre_ns))
+    calibrated = int(sig.grid.centre_ns[end - 1]) if end > 0 else None
+    return Estimate(steps, _alarm_table(alarms, sig.grid.centre_ns), calibrated)
 
 
 def _pressure_alarms(
@@ -213,7 +217,7 @@ def _pressure_alarms(
         ):
             alarms.append(Alarm(w, EVENT_DEFLATION, onset.index, float(loss[w][onset.index]), METHOD_RADIUS))
     if absolute:
-        floor_all = np.nanmin(stacked, axis=0)
+        floor_all = np.fmin.reduce(stacked, axis=0)
         for onset in decision.onsets(
             floor_all, params.diffusion_loss, params.diffusion_loss / 2.0, sig.decide, hold, first
         ):
