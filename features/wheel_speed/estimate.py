@@ -95,12 +95,27 @@ def estimate(series: Mapping[str, RoleSeries], vehicle: Vehicle, params: WheelSp
     )
     sides, mu, has_engine = _rfi(sig, speeds, vehicle, params)
     axle = "rear" if vehicle.driven_axle == "rear" else "front"
+    start = round(params.calibration_start_s / step)
+    cal_steps = round(params.calibration_s / step)
+    calibration = decision.calibration_steps(sig.decide, start, cal_steps)
+    end = decision.calibration_end(calibration, cal_steps)
+    at = end - 1 if end > 0 else -1
+    surfaces, nominal, (quick, slow) = (
+        _surfaces(sides, calibration, end, params) if has_engine else ({}, {}, ([], []))
+    )
+    wide = _vehicle_wide_alarms(quick, params)
+    # the driven wheels' slip divided out: for the radius filters with the slope held between
+    # vehicle-wide friction changes; for the seed-000 indicators with each side's own where the two
+    # sides disagree (split friction would otherwise read as a deflated driven wheel)
     slip_free = dict(speeds)
+    slip_free_sides = dict(speeds)
     if has_engine:
-        inv_slopes = friction.inv_slopes_to_divide(sides["left"].filter.x1, sides["right"].filter.x1)
+        held = _inv_slope_to_divide(sides, nominal, wide, end)
+        own = friction.inv_slopes_to_divide(sides["left"].filter.x1, sides["right"].filter.x1)
         for side in friction.SIDES:
             driven_wheel, _ = friction.side_wheels(side, axle)
-            slip_free[driven_wheel] = speeds[driven_wheel] / (1.0 + mu * inv_slopes[side])
+            slip_free[driven_wheel] = speeds[driven_wheel] / (1.0 + mu * held)
+            slip_free_sides[driven_wheel] = speeds[driven_wheel] / (1.0 + mu * own[side])
     axles = {name: radius.axle_filter(slip_free, name, sig.ay, sig.decide, params) for name in radius.AXLES}
     corrected = dict(slip_free)
     for name, (left, right) in radius.AXLES.items():
@@ -116,12 +131,6 @@ def estimate(series: Mapping[str, RoleSeries], vehicle: Vehicle, params: WheelSp
         if gps is not None
         else None
     )
-
-    start = round(params.calibration_start_s / step)
-    cal_steps = round(params.calibration_s / step)
-    calibration = decision.calibration_steps(sig.decide, start, cal_steps)
-    end = decision.calibration_end(calibration, cal_steps)
-    at = end - 1 if end > 0 else -1
 
     left, right = sides["left"].filter, sides["right"].filter
     differences = {
@@ -142,7 +151,11 @@ def estimate(series: Mapping[str, RoleSeries], vehicle: Vehicle, params: WheelSp
     shares = radius.static_load_share(vehicle.static_axle_load_n(True), vehicle.static_axle_load_n(False))
     loss = {w: -change[i] / (params.radius_per_loss * shares[w]) for i, w in enumerate(WHEELS)}
 
-    raw = relative.raw_residuals(corrected)
+    for name, (left, right) in radius.AXLES.items():
+        beta = np.nan_to_num(axles[name].x2)
+        slip_free_sides[left] = slip_free_sides[left] * np.exp(-0.5 * beta * sig.ay)
+        slip_free_sides[right] = slip_free_sides[right] * np.exp(0.5 * beta * sig.ay)
+    raw = relative.raw_residuals(slip_free_sides)
     residuals = relative.calibrated(raw, sig.decide, calibration, step, params.residual_time_constant_s)
     named = relative.eliminate(residuals, params.residual_warn)
 
@@ -152,10 +165,7 @@ def estimate(series: Mapping[str, RoleSeries], vehicle: Vehicle, params: WheelSp
     floor = np.fmin.reduce(np.vstack([loss[w] for w in WHEELS]), axis=0) if mean_change is not None else None
     relative_ok = sig.decide if floor is None else sig.decide & ~(np.nan_to_num(floor) >= params.clear_loss)
     alarms += _relative_alarms(named, residuals, shares, relative_ok, end, params)
-    surfaces, _slopes, changes = (
-        _surfaces(sides, calibration, end, params) if has_engine else ({}, {}, ([], []))
-    )
-    alarms += _friction_alarms(*changes, axle, params, loss)
+    alarms += wide + _one_sided_alarms(slow, wide, axle, params, loss)
     alarms.sort(key=lambda a: (a.index, a.event, a.wheel, a.method))
 
     columns: dict[str, np.ndarray] = {
@@ -293,24 +303,14 @@ def _recent(alarm: np.ndarray, steps: int) -> np.ndarray:
     return count - before > 0
 
 
-def _friction_alarms(
-    quick: list[friction.SurfaceChange],
-    slow: list[friction.SurfaceChange],
-    axle: str,
-    params: WheelSpeedParams,
-    loss: Mapping[str, np.ndarray],
-) -> list[Alarm]:
-    """One vehicle-wide alarm where both sides change to the same surface within ``SIDE_MERGE_S``
-    (``quick``: the changes that held ``settle_s``); one row for each wheel of a side whose change
-    held ``side_settle_s`` (``slow``) without the other side following (split friction), unless a
-    wheel of that side is losing pressure (its radius change, not the road, moved the slip)."""
+def _vehicle_wide_alarms(quick: list[friction.SurfaceChange], params: WheelSpeedParams) -> list[Alarm]:
+    """One alarm (wheel "") where both sides change to the same surface within ``SIDE_MERGE_S``
+    (``quick``: the changes that held ``settle_s``); the estimate is the two sides' mean slope."""
     alarms: list[Alarm] = []
     merge = round(SIDE_MERGE_S / params.step_s)
-    wide: list[tuple[int, str]] = []
-    left = [c for c in quick if c.side == "left"]
     right = [c for c in quick if c.side == "right"]
     taken: set[int] = set()
-    for change in left:
+    for change in (c for c in quick if c.side == "left"):
         match = next(
             (
                 j
@@ -325,13 +325,26 @@ def _friction_alarms(
             continue
         taken.add(match)
         other = right[match]
-        index = max(change.index, other.index)
-        wide.append((index, change.surface))
         slope = 0.5 * (change.slope + other.slope)
+        index = max(change.index, other.index)
         alarms.append(Alarm("", EVENT_FRICTION, index, slope, METHOD_FRICTION, change.surface))
-    window = round(params.side_settle_s / params.step_s) + merge
+    return alarms
+
+
+def _one_sided_alarms(
+    slow: list[friction.SurfaceChange],
+    wide: list[Alarm],
+    axle: str,
+    params: WheelSpeedParams,
+    loss: Mapping[str, np.ndarray],
+) -> list[Alarm]:
+    """One row for each wheel of a side whose change held ``side_settle_s`` (``slow``) without the
+    other side following (split friction), unless a wheel of that side is losing pressure (its
+    radius change, not the road, moved the slip)."""
+    alarms: list[Alarm] = []
+    window = round((params.side_settle_s + SIDE_MERGE_S) / params.step_s)
     for change in slow:
-        if any(surface == change.surface and 0 <= change.index - index <= window for index, surface in wide):
+        if any(a.surface == change.surface and 0 <= change.index - a.index <= window for a in wide):
             continue
         wheels = friction.side_wheels(change.side, axle)
         if any(np.nan_to_num(loss[w][change.index]) >= params.clear_loss for w in wheels):
@@ -341,6 +354,28 @@ def _friction_alarms(
                 Alarm(wheel, EVENT_FRICTION, change.index, change.slope, METHOD_FRICTION, change.surface)
             )
     return alarms
+
+
+def _inv_slope_to_divide(
+    sides: Mapping[str, friction.SideFriction], nominal: Mapping[str, float], wide: list[Alarm], end: int
+) -> np.ndarray:
+    """The 1/k the driven wheels' slip is divided out with (both sides alike): the filters' mean until
+    the calibration ends, then the calibrated slope, then the slope of each vehicle-wide friction
+    change from its alarm on. Held between the changes, so a radius change that a side's filter
+    first takes for a slope change (a deflated driven wheel at steady traction) is not divided out
+    with it and stays visible in the radius differences."""
+    default = 1.0 / friction.DRY_SLIP_SLOPE
+    running = 0.5 * (sides["left"].filter.x1 + sides["right"].filter.x1)
+    out = np.clip(np.nan_to_num(running, nan=default), *friction.INV_SLOPE_RANGE)
+    if end < 0:
+        return out
+    calibrated = float(np.mean([nominal[side] for side in friction.SIDES]))
+    if np.isfinite(calibrated) and calibrated > 0:
+        out[end:] = np.clip(1.0 / calibrated, *friction.INV_SLOPE_RANGE)
+    for alarm in sorted(wide, key=lambda a: a.index):
+        if alarm.estimate > 0:
+            out[alarm.index :] = np.clip(1.0 / alarm.estimate, *friction.INV_SLOPE_RANGE)
+    return out
 
 
 def _alarm_table(alarms: list[Alarm], time_ns: np.ndarray) -> pa.Table:

@@ -107,10 +107,10 @@ def side_friction(
 
 
 def inv_slopes_to_divide(left: np.ndarray, right: np.ndarray) -> dict[str, np.ndarray]:
-    """The 1/k each side's driven-wheel slip is divided out with: both sides' mean where they agree
-    within :data:`SPLIT_INV_SLOPE` (one surface: the mean halves the noise and keeps it out of the
-    left-right difference), each side's own where they do not (split friction); clipped to
-    :data:`INV_SLOPE_RANGE`, the starting slope where unknown."""
+    """Per side, the 1/k of its own filter where the two sides disagree by more than
+    :data:`SPLIT_INV_SLOPE` (split friction), else both sides' mean (one surface: the mean halves the
+    noise and keeps it out of the left-right difference); clipped to :data:`INV_SLOPE_RANGE`, the
+    starting slope where unknown."""
     default = 1.0 / DRY_SLIP_SLOPE
     a = np.clip(np.nan_to_num(left, nan=default), *INV_SLOPE_RANGE)
     b = np.clip(np.nan_to_num(right, nan=default), *INV_SLOPE_RANGE)
