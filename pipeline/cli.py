@@ -39,7 +39,10 @@ def _build_parser() -> argparse.ArgumentParser:
         "--campaign",
         default="demo",
         choices=tuple(CAMPAIGNS),
-        help="which campaign: smoke (4 short runs, every format), demo (16 runs), full (default: demo)",
+        help=(
+            "which campaign: smoke (4 short runs, every format), demo (16 runs), "
+            "tpms (23 four-wheel CAN runs), full (default: demo)"
+        ),
     )
     gen.add_argument("--seed", type=int, default=1, help="random seed (same seed, same files)")
 
