@@ -50,11 +50,22 @@ def test_features_of_runs_without_roles_are_skipped_with_the_roles_they_need(tmp
     assert "Traceback" not in printed.err and printed.err == ""
     assert printed.out.count("skipped tire: needs <wheel>.acc_radial") == len(RUNS)
     rows = _families(out)
-    assert [r["run"] for r in rows] == sorted(RUNS)
-    for row in rows:
-        assert (row["family"], row["wheel"], row["status"]) == ("tire", "", "skipped")
-        assert row["reason"] == "needs <wheel>.acc_radial, <wheel>.acc_circ and <wheel>.acc_lat"
+    assert sorted({r["run"] for r in rows}) == sorted(RUNS)
+    reasons = {
+        "tire": "needs <wheel>.acc_radial, <wheel>.acc_circ and <wheel>.acc_lat",
+        "wheel_speed": "needs FL.wheel_speed, FR.wheel_speed, RL.wheel_speed and RR.wheel_speed",
+    }
+    for run in RUNS:
+        mine = {r["family"]: r for r in rows if r["run"] == run}
+        assert set(mine) == set(reasons), run
+        for family, reason in reasons.items():
+            assert (mine[family]["wheel"], mine[family]["status"], mine[family]["reason"]) == (
+                "",
+                "skipped",
+                reason,
+            )
     assert not (out / "features" / "revolutions").exists()
+    assert not (out / "features" / "wheel_speed").exists()
 
 
 def test_run_on_real_files_gives_every_run_a_page_and_a_recording(tmp_path, capsys, pinned_code_versions):
