@@ -147,7 +147,7 @@ def estimate(series: Mapping[str, RoleSeries], vehicle: Vehicle, params: WheelSp
         mean_change = (_relative_to(mean_r, at), np.full(n, AVI_VARIANCE))
         if len(free) == 4:
             mean_change = None  # all-wheel drive: the GPS would need a mean of all four (not done)
-    change, change_var = radius.wheel_deviations(differences, mean_change)
+    change, change_var = radius.wheel_deviations(differences, mean_change, tuple(free))
     shares = radius.static_load_share(vehicle.static_axle_load_n(True), vehicle.static_axle_load_n(False))
     loss = {w: -change[i] / (params.radius_per_loss * shares[w]) for i, w in enumerate(WHEELS)}
 

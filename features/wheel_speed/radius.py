@@ -80,24 +80,25 @@ def mean_radius_deviation(
 
 def wheel_deviations(
     differences: Mapping[str, tuple[np.ndarray, np.ndarray]],
-    mean_rear: tuple[np.ndarray, np.ndarray] | None,
+    mean_free: tuple[np.ndarray, np.ndarray] | None,
+    free: tuple[str, ...] = ("RL", "RR"),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Change of each wheel's relative radius (FL, FR, RL, RR), shape (4, n), and its variance.
 
     ``differences``: name of :data:`DIFFERENCES` -> (change since calibration, variance), each shape
-    (n,), NaN where unknown; ``mean_rear``: the change of the rear wheels' mean radius against the GPS
-    (and its variance), or None without a GPS speed: the four are then relative to their mean.
-    Weighted least squares per step.
+    (n,), NaN where unknown; ``mean_free``: the change of the mean radius of the ``free`` (undriven)
+    wheels against the GPS (and its variance), or None without a GPS speed: the four are then
+    relative to their mean. Weighted least squares per step.
     """
     rows, values, weights = [], [], []
     for name, (value, var) in differences.items():
         rows.append(DIFFERENCES[name])
         values.append(value)
         weights.append(1.0 / np.maximum(var, 1e-14))
-    if mean_rear is not None:
-        rows.append((0.0, 0.0, 0.5, 0.5))
-        values.append(mean_rear[0])
-        weights.append(1.0 / np.maximum(mean_rear[1], 1e-14))
+    if mean_free is not None:
+        rows.append(tuple(1.0 / len(free) if w in free else 0.0 for w in WHEELS))
+        values.append(mean_free[0])
+        weights.append(1.0 / np.maximum(mean_free[1], 1e-14))
     else:
         rows.append((0.25, 0.25, 0.25, 0.25))  # relative to the mean
         values.append(np.zeros(len(values[0])))

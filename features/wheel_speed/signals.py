@@ -33,8 +33,9 @@ VEHICLE_ROLES = (
 class DriveSignals:
     """Signals on the grid. ``omega``: wheel -> angular speed, rad/s; ``vehicle``: role -> values
     (SI) for the roles the run has; ``speed_m_s``: the wheels' mean circumferential speed at the
-    nominal radius, m/s; ``ay``, ``ax``, ``yaw_rate``: measured, or estimated from the wheel speeds
-    where not logged (m/s^2, rad/s)."""
+    nominal radius, m/s; ``ay``, ``ax``, ``yaw_rate``: measured, or estimated where not logged
+    (m/s^2, rad/s): the yaw rate from ay / v, else from the rear wheels (which then hides their own
+    radius difference), ay from v times the yaw rate, ax from the speed's derivative."""
 
     grid: Grid
     omega: Mapping[str, np.ndarray]
@@ -72,9 +73,11 @@ def drive_signals(
     speed = mean_omega * vehicle.radius_m
     dt = params.step_s
     yaw = present.get("vehicle.yaw_rate")
-    if yaw is None:
-        yaw = _yaw_from_rear_axle(omega, vehicle)
     ay = present.get("vehicle.ay")
+    if yaw is None and ay is not None:
+        yaw = ay / np.maximum(speed, 1.0)
+    if yaw is None:  # neither logged: the rear axle's radius difference then reads as yaw
+        yaw = _yaw_from_rear_axle(omega, vehicle)
     if ay is None:
         ay = speed * yaw
     ax = present.get("vehicle.ax")

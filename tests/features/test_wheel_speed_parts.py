@@ -104,7 +104,7 @@ def test_least_squares_recovers_each_wheels_radius_change(deflated):
         for name, row in radius.DIFFERENCES.items()
     }
     mean_rear = (np.full(5, float(change[2:, 0].mean())), np.full(5, 1e-8))
-    solved, var = radius.wheel_deviations(differences, mean_rear)
+    solved, var = radius.wheel_deviations(differences, mean_rear, ("RL", "RR"))
     np.testing.assert_allclose(solved, np.repeat(change, 5, axis=1), atol=1e-6)
     assert np.all(var > 0)
 
@@ -127,3 +127,47 @@ def test_step_means_average_each_step_and_fill_empty_ones():
     assert len(grid) == 9 and means[0] == pytest.approx(4.5)
     sparse = t[::20]  # 5 Hz: every other step is empty and interpolated
     assert np.all(np.isfinite(step_means(grid, sparse, sparse / 1e7)))
+
+
+def _drive(driven: str, deflated: str, seconds: float = 300.0) -> dict:
+    """Four CAN wheel speeds (100 Hz, 0.01 km/h) of a car driven on ``driven`` axle whose
+    ``deflated`` wheel loses 0.3 % of its radius at 150 s, with engine and GPS roles."""
+    from features.family import RoleSeries
+
+    rng = np.random.default_rng(4)
+    t = np.arange(int(seconds * 100)) / 100.0
+    time_ns = (1_700_000_000_000_000_000 + t * 1e9).astype(np.int64)
+    speed = 22.0 + 3.0 * np.sin(2 * np.pi * t / 60.0) + 1.0 * np.sin(2 * np.pi * t / 13.0)
+    ax = np.gradient(speed, 0.01)
+    mu = (1500.0 * ax + 380.0) / 2.0 / 3700.0
+    series = {}
+    for w in WHEELS:
+        radius_m = 0.311 * (1.0 - (0.003 if w == deflated else 0.0) * np.clip((t - 150.0) / 5.0, 0.0, 1.0))
+        slip = mu / 30.0 if w[0] == driven[0].upper() else 0.0
+        kmh = np.round(speed * (1.0 + slip) / radius_m * 0.316 * 3.6 / 0.01) * 0.01
+        series[f"{w}.wheel_speed"] = RoleSeries(f"{w}.wheel_speed", time_ns, kmh / 3.6 / 0.316, "rad/s")
+    gear = 4.0
+    extra = {
+        "vehicle.speed": speed + rng.normal(0.0, 0.02, len(t)),
+        "vehicle.ax": ax,
+        "vehicle.ay": np.zeros(len(t)),
+        "vehicle.engine_torque": (1500.0 * ax + 380.0) * 0.316 / (gear * 0.92),
+        "vehicle.engine_speed": series[f"{driven[0].upper()}L.wheel_speed"].values * gear,
+    }
+    for role, values in extra.items():
+        series[role] = RoleSeries(role, time_ns, values, "")
+    return series
+
+
+@pytest.mark.parametrize(("driven", "deflated"), [("front", "FL"), ("rear", "RR"), ("rear", "FR")])
+def test_a_deflated_wheel_is_named_whichever_axle_drives(driven, deflated):
+    from features.wheel_speed import estimate
+    from features.wheel_speed.params import Vehicle
+
+    vehicle = Vehicle(driven_axle=driven, cg_to_front_m=1.3)
+    result = estimate.estimate(_drive(driven, deflated), vehicle, WheelSpeedParams())
+    alarms = result.alarms.to_pandas()
+    deflations = alarms[alarms.event == "deflation"]
+    assert set(deflations.wheel) == {deflated}
+    assert set(deflations.method) == {"wheel_radius", "relative_speed"}
+    assert (deflations.detected_ns.min() - 1_700_000_000_000_000_000) / 1e9 > 150.0
