@@ -226,8 +226,8 @@ def no_deflation_runs() -> list[RoadRunSpec]:
             300.0,
             surfaces=_split_mu(((80.0, 110.0), (150.0, 175.0), (210.0, 250.0))),
             description=(
-                "gentle driving at 40-70 km/h, the left wheels on gravel at 80-110 s, 150-175 s and 210-250 s "
-                "(split-mu, after the first minute's calibration); no pressure change"
+                "gentle driving at 40-70 km/h, the left wheels on gravel at 80-110 s, 150-175 s and "
+                "210-250 s (split-mu, after the first minute's calibration); no pressure change"
             ),
         ),
         RoadRunSpec(

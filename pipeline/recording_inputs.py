@@ -17,6 +17,7 @@ from reports.inputs import ReportInputs
 from reports.recording import (
     VEHICLE_ROLES,
     WheelData,
+    WheelSpeedData,
     inputs_digest,
     maneuver_windows,
     recording_options,
@@ -76,11 +77,22 @@ def ingested_digests(folder: Path) -> list[str]:
     return [f"{name}:{file_sha256(files[name])}" for name in sorted(files)]
 
 
+def wheel_speed_data(inputs: ReportInputs, run: str) -> WheelSpeedData | None:
+    """The run's wheel-speed family for the recording (its steps, alarms and truth signals from
+    ``inputs``), or None when the run has no wheel_speed table."""
+    steps = inputs.run_rows("wheel_speed", run)
+    if steps.empty:
+        return None
+    truth = inputs.run_rows("tpms_truth", run)
+    return WheelSpeedData(steps, inputs.run_rows("tpms_alarms", run), truth if not truth.empty else None)
+
+
 def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any]:
     """Keyword arguments of :func:`reports.recording.write_recording` for ``run``: its wheels,
     vehicle roles, features, modes, truth, the level-of-detail options, every ingested stream
-    (:class:`pipeline.overview_inputs.IngestedStreams`) and the ``recording_id``: a UUID made from the
-    run, the sha256 of each of its ingested files, its feature, mode and truth tables and the options
+    (:class:`pipeline.overview_inputs.IngestedStreams`), the wheel-speed family
+    (:func:`wheel_speed_data`) and the ``recording_id``: a UUID made from the run, the sha256 of each
+    of its ingested files, its feature, mode, truth and wheel-speed tables and the options
     (:func:`reports.recording.recording_uuid`), so a rewrite from the same inputs keeps the id."""
     folder = out / "ingested" / f"run={run}"
     revs = inputs.revolutions
@@ -104,7 +116,9 @@ def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any
     if options.pop("events"):
         windows += maneuver_windows(vehicle, t0)
     truth = truth_frame(revs)
-    tables = inputs_digest({}, {}, revs, modes, truth, windows, options.get("decimate_to_hz", 0.0))
+    wheel_speed = wheel_speed_data(inputs, run)
+    extra = wheel_speed.frames() if wheel_speed is not None else []
+    tables = inputs_digest({}, {}, revs, modes, truth, windows, options.get("decimate_to_hz", 0.0), extra)
     return {
         "recording_id": recording_uuid(
             run, [tables, repr(sorted(options.items())), *ingested_digests(folder)]
@@ -116,5 +130,6 @@ def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any
         "truth": truth,
         "full_rate_windows_s": windows,
         "streams": IngestedStreams(folder),
+        "wheel_speed": wheel_speed,
         **options,
     }

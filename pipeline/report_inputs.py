@@ -3,22 +3,32 @@
 A target is what a feature is regressed against: the reference forces of the campaign where
 there are any (the ground truth of a generated campaign, like the CarSim forces of seed 001), and
 the logged vehicle signals (IMU accelerations, speed, steering) at each revolution's centre.
+
+The wheel-speed family's tables (``features/wheel_speed``, ``features/tpms_alarms``) come with the
+truth they are scored against where the log folder has one (``LOGDIR/<run>/truth/events.parquet``
+and ``signals.parquet``, put on the features' clock with :func:`truth_time_shift_ns`); the report
+only scores with it, the features never see it.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+import re
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
+from features.wheel_speed.friction import surface_class
+from features.wheel_speed.params import WheelSpeedParams
 from pipeline.config import load_config
 from pipeline.ingest_stage import SOURCES_FILE
 from pipeline.roles_io import load_roles
+from reports import tpms
 from reports.inputs import ReportInputs
 
 VEHICLE_ROLES = {
@@ -35,17 +45,28 @@ TRUTH_COLUMNS = {
     "contact_length_m": "true_contact_length_m",
     "slip_angle_deg": "slip_angle_deg",
 }
+WHEEL_SPEED_TABLE = "wheel_speed"
+ALARMS_TABLE = "tpms_alarms"
+HOURS_COLUMNS = ("time_ns", "speed_m_s")  # what the campaign page needs of the wheel_speed table
+TRUTH_SIGNAL = re.compile(r"^(FL|FR|RL|RR)_(pressure_kpa|slip_slope|radius_m)$")
+TRUTH_STEP_S = 0.1  # the truth signals (100 Hz) are thinned to this step for the pages, s
 
 
-def _table(out: Path, name: str, runs: Sequence[str] | None = None) -> pd.DataFrame:
+def _table(
+    out: Path, name: str, runs: Sequence[str] | None = None, columns: Sequence[str] | None = None
+) -> pd.DataFrame:
+    """A feature table of every run (or of ``runs``) with its ``run`` (and ``wheel``) partition
+    columns; ``columns``: only these (and ``run``)."""
     root = out / "features" / name
     if not root.is_dir() or not any(root.glob("run=*")):
         return pd.DataFrame()
     dataset = ds.dataset(root, format="parquet", partitioning=ds.partitioning(flavor="hive"))
     wanted = None if runs is None else ds.field("run").isin(list(runs))
-    frame = dataset.to_table(filter=wanted).to_pandas()
+    names = None if columns is None else [c for c in (*columns, "run") if c in dataset.schema.names]
+    frame = dataset.to_table(columns=names, filter=wanted).to_pandas()
     for column in ("run", "wheel"):
-        frame[column] = frame[column].astype(str)
+        if column in frame:
+            frame[column] = frame[column].astype(str)
     return frame
 
 
@@ -128,12 +149,120 @@ def _vehicle_targets(revs: pd.DataFrame, out: Path) -> pd.DataFrame:
     return revs
 
 
-def load_report_inputs(out: Path, runs: Sequence[str] | None = None) -> ReportInputs:
+def _truth_folder(logdir: Path | None, run: str) -> Path | None:
+    folder = None if logdir is None else logdir / run / "truth"
+    return folder if folder is not None and folder.is_dir() else None
+
+
+def _features_shift(out: Path, logdir: Path, run: str) -> int:
+    """:func:`truth_time_shift_ns` of the run's wheel_speed table (0 without truth signals)."""
+    features = out / "features" / WHEEL_SPEED_TABLE / f"run={run}" / "part-0.parquet"
+    if not features.is_file() or not (logdir / run / "truth" / "signals.parquet").is_file():
+        return 0
+    return truth_time_shift_ns(pq.ParquetFile(features), logdir, run)
+
+
+def _nullable_int(kind: pa.DataType) -> pd.api.extensions.ExtensionDtype | None:
+    return pd.Int64Dtype() if pa.types.is_integer(kind) else None
+
+
+def _truth_events(folder: Path, run: str, shift_ns: int) -> pd.DataFrame:
+    """The run's ``truth/events.parquet`` with ``run``, times on the features' clock (ns)."""
+    path = folder / "events.parquet"
+    if not path.is_file():
+        return pd.DataFrame()
+    frame = pq.read_table(path).to_pandas(types_mapper=_nullable_int)
+    for column in ("t_ns", "t_detectable_ns"):
+        if column in frame:
+            frame[column] = frame[column] - shift_ns
+    frame.insert(0, "run", run)
+    return frame
+
+
+def _signal_columns(path: Path) -> list[str]:
+    return [n for n in pq.read_schema(path).names if TRUTH_SIGNAL.match(n)]
+
+
+def _truth_signals(folder: Path, run: str, shift_ns: int) -> pd.DataFrame:
+    """The run's truth pressures (kPa), slip slopes (1) and radii (m) every ``TRUTH_STEP_S``, with
+    ``run``, ``time_ns`` on the features' clock."""
+    path = folder / "signals.parquet"
+    columns = _signal_columns(path) if path.is_file() else []
+    if not columns:
+        return pd.DataFrame()
+    frame = pq.read_table(path, columns=["time_ns", *columns]).to_pandas()
+    if len(frame) > 1:
+        step_s = float(np.median(np.diff(frame["time_ns"].to_numpy(dtype=np.int64)[:1000]))) / 1e9
+        frame = frame.iloc[:: max(1, round(TRUTH_STEP_S / step_s))]
+    frame["time_ns"] = frame["time_ns"] - shift_ns
+    frame.insert(0, "run", run)
+    return frame.reset_index(drop=True)
+
+
+def _first_slopes(folder: Path) -> dict[str, float]:
+    """wheel -> its first true slip slope (``<W>_slip_slope`` of ``truth/signals.parquet``)."""
+    path = folder / "signals.parquet"
+    columns = [c for c in (_signal_columns(path) if path.is_file() else []) if c.endswith("_slip_slope")]
+    if not columns:
+        return {}
+    first = next(pq.ParquetFile(path).iter_batches(batch_size=1, columns=columns), None)
+    if first is None or first.num_rows == 0:
+        return {}
+    return {c.split("_", 1)[0]: float(first.column(c)[0].as_py()) for c in columns}
+
+
+def surface_classifier(
+    first_slopes: Mapping[str, Mapping[str, float]], params: WheelSpeedParams
+) -> Callable[[float, str, str], str]:
+    """``(slip slope, run, wheel) -> surface`` of a truth friction change: the slope relative to the
+    run's first true slip slope of that wheel (of the four wheels' mean for a vehicle-wide change,
+    wheel ""), classed as the family does (``WheelSpeedParams.gravel_below`` / ``snow_below``).
+    ``first_slopes``: run -> wheel -> first true slope (1)."""
+
+    def surface_of_slope(slope: float, run: str, wheel: str) -> str:
+        slopes = first_slopes.get(run, {})
+        nominal = slopes.get(wheel, np.nan) if wheel else float(np.mean(list(slopes.values()) or [np.nan]))
+        return str(surface_class(np.array([slope], dtype=np.float64), nominal, params)[0])
+
+    return surface_of_slope
+
+
+def _wheel_speed_inputs(
+    out: Path, config: object, runs: Sequence[str] | None, detail: bool
+) -> dict[str, object]:
+    """The wheel-speed fields of :class:`ReportInputs`: the family's tables and, for the runs with
+    ground truth, their truth, driving hours and the surface classifier."""
+    steps = _table(out, WHEEL_SPEED_TABLE, runs, None if detail else HOURS_COLUMNS)
+    fields: dict[str, object] = {"wheel_speed": steps, "tpms_alarms": _table(out, ALARMS_TABLE, runs)}
+    if steps.empty:
+        return fields
+    logdir = _logdir(out)
+    events, signals, hours, slopes = [], [], {}, {}
+    for run, group in steps.groupby("run", sort=True):
+        folder = _truth_folder(logdir, str(run))
+        if folder is None or logdir is None:
+            continue
+        shift = _features_shift(out, logdir, str(run))
+        events.append(_truth_events(folder, str(run), shift))
+        if detail:
+            signals.append(_truth_signals(folder, str(run), shift))
+        hours[str(run)] = tpms.driving_hours(group)
+        slopes[str(run)] = _first_slopes(folder)
+    fields["tpms_events"] = pd.concat(events, ignore_index=True) if events else pd.DataFrame()
+    fields["tpms_truth"] = pd.concat(signals, ignore_index=True) if signals else pd.DataFrame()
+    fields["driving_hours"] = hours
+    params = WheelSpeedParams.from_config(dict(getattr(config, "wheel_speed", None) or {}))
+    fields["surface_of_slope"] = surface_classifier(slopes, params) if hours else None
+    return fields
+
+
+def load_report_inputs(out: Path, runs: Sequence[str] | None = None, detail: bool = True) -> ReportInputs:
     """The features of ``out`` joined with their targets, plus the run conditions and the feature
     families of each run (``OUT/features/families/``; empty tables where the features stage wrote none).
 
     ``runs``: only these runs' features (a run's page and recording need nothing else); the
-    conditions of every configured run are kept.
+    conditions of every configured run are kept. ``detail`` False: the wheel_speed table with
+    :data:`HOURS_COLUMNS` alone and no truth signals (what the campaign page needs).
     """
     config = load_config(out / "campaign.toml", required=False)
     revs = _table(out, "revolutions", runs)
@@ -168,4 +297,5 @@ def load_report_inputs(out: Path, runs: Sequence[str] | None = None) -> ReportIn
         config,
         reference,
         _table(out, "families", runs),
+        **_wheel_speed_inputs(out, config, runs, detail),
     )

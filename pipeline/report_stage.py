@@ -1,4 +1,5 @@
-"""The report stage: ``OUT/ingested/`` + ``OUT/features/`` -> ``OUT/reports/`` (regressions, HTML) and
+"""The report stage: ``OUT/ingested/`` + ``OUT/features/`` -> ``OUT/reports/`` (regressions, the
+wheel-speed alarms ``tpms.parquet`` and their scores ``tpms_scores.csv``, HTML) and
 ``OUT/recordings/``. Every ingested run gets its page (its overview first, then its tire sections
 where it has tire features) and its recording, with or without features.
 
@@ -25,6 +26,7 @@ from pipeline.errors import UsageError
 from pipeline.overview_inputs import overview_summary, run_overview
 from pipeline.report_inputs import load_report_inputs
 from pipeline.roles_io import load_roles, load_wheel
+from reports.inputs import ReportInputs
 
 REPORTS_DIR = "reports"
 RECORDINGS_DIR = "recordings"
@@ -36,6 +38,20 @@ REGRESSION_UNITS = {
     "r2": "1",
     "n": "1",
 }
+TPMS_FILE = "tpms.parquet"
+TPMS_SCORES_FILE = "tpms_scores.csv"
+# reports/tpms.parquet (CONTRACT.md): one row per alarm; estimate: loss fraction or slip slope
+TPMS_SCHEMA = pa.schema(
+    [
+        pa.field("run", pa.string(), metadata={"unit": ""}),
+        pa.field("wheel", pa.string(), metadata={"unit": ""}),
+        pa.field("event", pa.string(), metadata={"unit": ""}),
+        pa.field("detected_ns", pa.int64(), metadata={"unit": "ns"}),
+        pa.field("estimate", pa.float64(), metadata={"unit": "1"}),
+        pa.field("method", pa.string(), metadata={"unit": ""}),
+        pa.field("surface", pa.string(), metadata={"unit": ""}),
+    ]
+)
 
 
 @dataclass
@@ -77,6 +93,28 @@ def _regression_table(frame: pd.DataFrame) -> pa.Table:
     return table.cast(pa.schema(fields))
 
 
+def tpms_table(alarms: pd.DataFrame) -> pa.Table:
+    """Every run's wheel-speed alarms as ``reports/tpms.parquet`` (:data:`TPMS_SCHEMA`, sorted by run
+    and detection time); an empty table with the schema when there are none."""
+    if alarms.empty:
+        return TPMS_SCHEMA.empty_table()
+    frame = alarms.reindex(columns=TPMS_SCHEMA.names)
+    frame = frame.sort_values(["run", "detected_ns", "event", "wheel"], kind="stable")
+    for name in ("run", "wheel", "event", "method", "surface"):
+        frame[name] = frame[name].fillna("").astype(str)
+    return pa.Table.from_pandas(frame, schema=TPMS_SCHEMA, preserve_index=False)
+
+
+def _tpms_scores(inputs: ReportInputs) -> pd.DataFrame:
+    """The per-event scores (:func:`reports.tpms.score_alarms`) of the runs with ground truth."""
+    from reports import tpms
+
+    per_event, _ = tpms.score_alarms(
+        inputs.tpms_alarms, inputs.tpms_events, inputs.driving_hours, inputs.surface_of_slope
+    )
+    return per_event
+
+
 def _parquet_bytes(table: pa.Table) -> bytes:
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink, compression="zstd")
@@ -106,9 +144,11 @@ class CampaignReport:
 def write_campaign_report(
     out: Path, run_pages_elsewhere: Sequence[str] = (), runs: Sequence[str] | None = None
 ) -> CampaignReport:
-    """The campaign part of ``OUT/reports/``: regressions, classifier and alignment tables, notes,
-    ``index.html`` (with a line per ingested run), and the page of every run not in
-    ``run_pages_elsewhere`` (runs without logs: their page says so). Each file is written to a
+    """The campaign part of ``OUT/reports/``: regressions, classifier and alignment tables, the
+    wheel-speed alarms (``tpms.parquet``, always) and their per-event scores against the ground truth
+    (``tpms_scores.csv``, header only without truth), notes, ``index.html`` (with a line per ingested
+    run), and the page of every run not in ``run_pages_elsewhere`` (runs without logs: their page says
+    so). Each file is written to a
     temporary file and renamed. Works without any feature table (every table then empty).
     ``runs``: the runs of the log folder; an ingested run not among them (its folder is gone) is left
     out of every table and page (None: every ingested run).
@@ -118,7 +158,7 @@ def write_campaign_report(
     from reports import html, regressions
 
     ingested = [run for run in ingested_runs(out) if runs is None or run in runs]
-    inputs = load_report_inputs(out, None if runs is None else ingested)
+    inputs = load_report_inputs(out, None if runs is None else ingested, detail=False)
     runs_summary = overview_summary(out, ingested)
     regs = regressions.regressions(inputs)
     summary, confusion = regressions.pressure_classifier(inputs)
@@ -131,6 +171,8 @@ def write_campaign_report(
         "regressions.md": regressions.to_markdown(regs).encode(),
         "pressure_confusion.csv": confusion.to_csv().encode(),
         "alignment.csv": alignment.to_csv(index=False).encode(),
+        TPMS_FILE: _parquet_bytes(tpms_table(inputs.tpms_alarms)),
+        TPMS_SCORES_FILE: _tpms_scores(inputs).to_csv(index=False).encode(),
         "notes.md": (
             f"# Notes\n\nReference forces: {inputs.reference}.\n\n"
             f"Pressure classifier: {summary}\n\nLTR: {ltr}\n"

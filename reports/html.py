@@ -6,9 +6,11 @@ images as base64 PNG data URIs (:mod:`reports.plots`), reference nothing on the 
 JavaScript, so they open from disk anywhere.
 
 Every run page opens with the run's overview (:mod:`reports.overview`, from its ingested streams
-alone, when the pipeline passes one), then the tire sections where the run has tire features. The
-campaign page lists every ingested run on one line and, without tire features, says which feature
-family ran where instead of drawing empty plots.
+alone, when the pipeline passes one), then the tire sections where the run has tire features and
+the wheel-speed section (:mod:`reports.tpms`) where it has a wheel_speed table. The campaign page
+lists every ingested run on one line and, without tire features, says which feature family ran
+where instead of drawing empty plots; with wheel-speed runs it ends with their alarms and, where
+there is ground truth, the detection delays and false alarms per hour.
 
 Numbers in tables are the DataFrame values written with :func:`reports.markup.format_value`
 (integers exactly, floats to 7 significant digits), so a reader (or a test) can parse a table back
@@ -30,7 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from reports import overview, plots
+from reports import overview, plots, tpms
 from reports import regressions as fits
 from reports.markup import esc as _esc
 from reports.markup import figure as _figure
@@ -595,6 +597,17 @@ def _index_page(
     if cross:
         body.append("<h2>Cross-run comparisons</h2>")
         body.append(cross)
+    if not inputs.wheel_speed.empty or not inputs.tpms_alarms.empty:
+        body.append(
+            tpms.campaign_section(
+                inputs.tpms_alarms,
+                inputs.wheel_speed,
+                inputs.tpms_events,
+                inputs.driving_hours,
+                inputs.surface_of_slope,
+                run_page_name,
+            )
+        )
     return _page(title, "\n".join(body))
 
 
@@ -767,6 +780,24 @@ def _quality_section(
     return "\n".join(parts)
 
 
+def _wheel_speed_section(inputs: ReportInputs, run: str) -> str:
+    """The run's wheel-speed section (:func:`reports.tpms.run_section`), "" without a wheel_speed
+    table; scored where the run has ground truth."""
+    if not tpms.has_steps(inputs.wheel_speed, run):
+        return ""
+    truth = inputs.run_rows("tpms_truth", run)
+    scored = run in inputs.driving_hours
+    return tpms.run_section(
+        run,
+        inputs.run_rows("wheel_speed", run),
+        inputs.run_rows("tpms_alarms", run),
+        truth if not truth.empty else None,
+        inputs.run_rows("tpms_events", run) if scored else None,
+        inputs.driving_hours.get(run),
+        inputs.surface_of_slope,
+    )
+
+
 def _has_tire_features(inputs: ReportInputs, run: str) -> bool:
     """Whether any feature table (revolutions, quality, modes) has rows of ``run``."""
     frames = (inputs.revolutions, inputs.quality, inputs.modes)
@@ -794,7 +825,9 @@ def _run_page(
     if not row.empty:
         pairs = pd.DataFrame({"quantity": row.columns, "value": [format_value(v) for v in row.iloc[0]]})
         body.append(frame_to_html(pairs, "conditions"))
+    wheel_speed = _wheel_speed_section(inputs, run)
     if run_overview is not None and not _has_tire_features(inputs, run):
+        body.append(wheel_speed)
         return _page(f"Run {run}", "\n".join(body))
     body.append(_quality_section(inputs, run, revs_run, clock_offsets, run_overview is not None))
     wheels = sorted(revs_run.wheel.unique()) if not revs_run.empty else []
@@ -848,6 +881,7 @@ def _run_page(
         body.append(_regression_figures(mine, points))
     body.append("<h2>Mode spectra</h2>")
     body.append(_spectra(inputs, run, signals))
+    body.append(wheel_speed)
     return _page(f"Run {run}", "\n".join(body))
 
 
@@ -883,7 +917,8 @@ def render_run_page(
     It reads only ``run``'s rows of ``inputs`` (and the run conditions), so ``inputs`` may hold that
     run alone. With ``run_overview`` (:class:`reports.inputs.RunOverview`) the page opens with the
     run's overview (which then holds the clock offsets), and the tire sections follow only where the
-    run has tire features.
+    run has tire features; the wheel-speed section (:func:`reports.tpms.run_section`) comes last
+    where the run has a wheel_speed table.
     """
     regressions = regressions if regressions is not None else pd.DataFrame(columns=list(REGRESSION_COLUMNS))
     resolve = points or (lambda row: regression_points(inputs, row))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -20,7 +20,18 @@ class ReportInputs:
     ``modes`` and ``quality`` the feature tables with ``run`` / ``wheel``; ``runs`` the conditions;
     ``families`` one row per run, family and wheel: ``run``, ``family``, ``wheel`` ("" for a family
     of the whole run), ``status`` (``ran`` / ``skipped``), ``reason``, ``tables`` (empty when the
-    features stage wrote no families table)."""
+    features stage wrote no families table).
+
+    The wheel-speed family (:mod:`reports.tpms`; empty frames where no run has it): ``wheel_speed``
+    its per-step table with ``run`` (every column for a run page, ``time_ns`` and ``speed_m_s`` alone
+    for the campaign page); ``tpms_alarms`` the alarms with ``run`` (``wheel``, ``event``,
+    ``detected_ns``, ``estimate``, ``method``, ``surface``); ``tpms_events`` the truth events with
+    ``run`` (``event``, ``wheel``, ``t_ns``, ``magnitude``, ``t_detectable_ns``: nullable), on the
+    features' clock; ``tpms_truth`` the truth signals with ``run`` (``time_ns`` on the features' clock,
+    ``<W>_pressure_kpa``, ``<W>_slip_slope``, ``<W>_radius_m``; run pages only); ``driving_hours``
+    run -> hours of driving of each run with ground truth (the runs whose alarms are scored);
+    ``surface_of_slope`` ``(slip slope, run, wheel) -> surface class`` of a truth friction change
+    (None: not checked)."""
 
     revolutions: pd.DataFrame
     modes: pd.DataFrame
@@ -29,6 +40,19 @@ class ReportInputs:
     config: Any  # the campaign configuration (runs, wheels, vehicle)
     reference: str  # where fz/fx/fy come from
     families: pd.DataFrame = field(default_factory=pd.DataFrame)
+    wheel_speed: pd.DataFrame = field(default_factory=pd.DataFrame)
+    tpms_alarms: pd.DataFrame = field(default_factory=pd.DataFrame)
+    tpms_events: pd.DataFrame = field(default_factory=pd.DataFrame)
+    tpms_truth: pd.DataFrame = field(default_factory=pd.DataFrame)
+    driving_hours: dict[str, float] = field(default_factory=dict)
+    surface_of_slope: Callable[[float, str, str], str] | None = None
+
+    def run_rows(self, name: str, run: str) -> pd.DataFrame:
+        """The rows of ``run`` in the frame field ``name`` (e.g. ``tpms_alarms``), without ``run``."""
+        frame = getattr(self, name)
+        if frame.empty or "run" not in frame:
+            return pd.DataFrame()
+        return frame[frame["run"].astype(str) == run].drop(columns=["run"]).reset_index(drop=True)
 
 
 class SignalSource(Protocol):

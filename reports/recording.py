@@ -36,10 +36,18 @@ Entities (application id ``tirepipe``; ``<wheel>`` is FL, FR, RL or RR):
   stream's own first ``max_full_rate_s``, ``<channel>/minmax`` everywhere); the fast channels of a
   stream the roles come from (the raw DAQ in volts: its samples are here already as roles, in SI)
   only as ``<channel>/minmax`` at ``decimate_to_hz / 4``.
+- ``/wheel_speed/...`` (a run with the wheel-speed family, every estimator step, 1): ``loss/<wheel>``
+  the estimated pressure-loss fraction; ``indicators/{rel_speed_<wheel>,diagonal,ratio_<pair>}`` the
+  seed-000 indicators; ``slip_slope/{left,right}`` the RFI slip slope k; ``delta/<name>`` the
+  relative radius differences (``delta_13``, ``delta_24``, ``delta_12``, ``delta_34``, ``delta_r``);
+  ``alarms`` one ``TextLog`` line per alarm at its detection time; where the run has ground truth,
+  ``truth/loss/<wheel>`` (1 - p / p_start) and ``truth/slip_slope/<wheel>``.
 
-The blueprint has a ``tires`` tab (the wheels, as below) and an ``overview`` tab: a time-series
-view per stream (up to ``MAX_STREAM_VIEWS``; the rest are in the viewer's streams tree), so a run
-with no tire wheel (CAN only, ROS only) opens on its signals.
+The blueprint has a ``tires`` tab (the wheels, as below), a ``wheel speeds`` tab where the run has
+the wheel-speed family (loss, indicators, slip slope, radius differences, the alarm log and the
+vehicle column) and an ``overview`` tab: a time-series view per stream (up to ``MAX_STREAM_VIEWS``;
+the rest are in the viewer's streams tree), so a run with no tire wheel (CAN only, ROS only) opens
+on its signals (or its wheel speeds).
 
 Level of detail: the viewer keeps a recording in RAM, so full-rate raw data is logged only for
 the first ``max_full_rate_s`` seconds of the run plus the ``full_rate_windows_s`` (seconds since
@@ -90,6 +98,7 @@ __all__ = [
     "RecordingSummary",
     "StreamSource",
     "WheelData",
+    "WheelSpeedData",
     "entity_part",
     "inputs_digest",
     "maneuver_windows",
@@ -122,6 +131,16 @@ _UNSAFE_ENTITY = re.compile(r"[^A-Za-z0-9_.-]")
 SPECTROGRAM_MAX_HZ = 400.0
 SPECTROGRAM_COLUMNS = 1024
 _COLOURS = {"min": (90, 140, 230), "max": (230, 110, 80), "lead": (40, 200, 90), "trail": (200, 60, 200)}
+WHEELS = ("FL", "FR", "RL", "RR")
+WHEEL_SPEED_INDICATORS = (
+    *(f"rel_speed_{w}" for w in WHEELS),
+    "diagonal",
+    "ratio_front",
+    "ratio_rear",
+    "ratio_left",
+    "ratio_right",
+)
+WHEEL_SPEED_DELTAS = ("delta_13", "delta_24", "delta_12", "delta_34", "delta_r")
 
 
 # --------------------------------------------------------------------------------------------
@@ -154,6 +173,23 @@ class WheelData:
         if len(self.time_ns) < 2:
             return 0.0
         return 1e9 / float(np.median(np.diff(self.time_ns)))
+
+
+@dataclass(frozen=True)
+class WheelSpeedData:
+    """The wheel-speed family of one run: ``steps`` its ``features/wheel_speed`` table (``time_ns``
+    on the run clock, ``loss_<W>``, the indicators, ``slip_slope_<side>``, ``delta_*``; 1),
+    ``alarms`` its ``features/tpms_alarms`` rows (``wheel``, ``event``, ``detected_ns``, ``estimate``,
+    ``method``, ``surface``) and ``truth`` its truth signals on the same clock (``time_ns``,
+    ``<W>_pressure_kpa`` in kPa, ``<W>_slip_slope``) or None."""
+
+    steps: pd.DataFrame
+    alarms: pd.DataFrame
+    truth: pd.DataFrame | None = None
+
+    def frames(self) -> list[pd.DataFrame]:
+        """The tables, for :func:`inputs_digest`."""
+        return [self.steps, self.alarms, self.truth if self.truth is not None else pd.DataFrame()]
 
 
 @dataclass
@@ -526,6 +562,75 @@ def _write_modes(w: _Writer, wheel: str, modes: pd.DataFrame) -> None:
     w.finite(f"/{wheel}/modes/first_mode_hz", centre, first.freq_hz.to_numpy(np.float64))
 
 
+def _wheel_speed_series() -> list[tuple[str, str, str]]:
+    """(entity, steps column, series name) of the wheel-speed family's scalar entities."""
+    series = [(f"/wheel_speed/loss/{w}", f"loss_{w}", f"loss {w}") for w in WHEELS]
+    series += [(f"/wheel_speed/indicators/{n}", n, n) for n in WHEEL_SPEED_INDICATORS]
+    series += [
+        (f"/wheel_speed/slip_slope/{s}", f"slip_slope_{s}", f"slip slope {s}") for s in ("left", "right")
+    ]
+    series += [(f"/wheel_speed/delta/{n}", n, n) for n in WHEEL_SPEED_DELTAS]
+    return series
+
+
+def _alarm_text(alarm: Mapping[str, Any]) -> str:
+    """``deflation FL (wheel_radius): estimate 0.152`` (``, surface gravel`` for friction alarms)."""
+    where = str(alarm["wheel"]) or "vehicle"
+    text = f"{alarm['event']} {where} ({alarm['method']}): estimate {float(alarm['estimate']):.4g}"
+    surface = alarm.get("surface")
+    return f"{text}, surface {surface}" if isinstance(surface, str) and surface else text
+
+
+def _write_alarms(w: _Writer, alarms: pd.DataFrame) -> None:
+    if alarms.empty:
+        return
+    alarms = alarms.sort_values("detected_ns", kind="stable")
+    rows = alarms.to_dict("records")
+    path = "/wheel_speed/alarms"
+    w.rec.send_columns(
+        path,
+        indexes=[_time(w.rel(alarms["detected_ns"].to_numpy(np.int64)))],
+        columns=rr.TextLog.columns(
+            text=[_alarm_text(r) for r in rows],
+            level=["WARN" if r["event"] == "deflation" else "INFO" for r in rows],
+        ),
+    )
+    w.rows[path] = len(rows)
+
+
+def _write_wheel_speed_truth(w: _Writer, truth: pd.DataFrame) -> None:
+    from reports.tpms import true_loss
+
+    truth = truth.sort_values("time_ns", kind="stable")
+    t = truth["time_ns"].to_numpy(np.int64)
+    for wheel in WHEELS:
+        loss = true_loss(truth, wheel)
+        if loss is not None:
+            w.style(f"/wheel_speed/truth/loss/{wheel}", rr.SeriesLines(names=f"true loss {wheel}"))
+            w.finite(f"/wheel_speed/truth/loss/{wheel}", t, loss)
+        column = f"{wheel}_slip_slope"
+        if column in truth:
+            w.style(
+                f"/wheel_speed/truth/slip_slope/{wheel}", rr.SeriesLines(names=f"true slip slope {wheel}")
+            )
+            w.finite(f"/wheel_speed/truth/slip_slope/{wheel}", t, truth[column])
+
+
+def _write_wheel_speed(w: _Writer, data: WheelSpeedData) -> None:
+    """The ``/wheel_speed/`` entities of a run (see the module docstring)."""
+    steps = data.steps.sort_values("time_ns", kind="stable")
+    t = steps["time_ns"].to_numpy(np.int64)
+    for path, column, name in _wheel_speed_series():
+        if column in steps:
+            values = pd.to_numeric(steps[column], errors="coerce").to_numpy(np.float64)
+            if np.isfinite(values).any():
+                w.style(path, rr.SeriesLines(names=name))
+                w.finite(path, t, values)
+    _write_alarms(w, data.alarms)
+    if data.truth is not None and not data.truth.empty:
+        _write_wheel_speed_truth(w, data.truth)
+
+
 def entity_part(name: str) -> str:
     """A stream or channel name as one entity-path part: characters outside ``A-Za-z0-9_.-`` become
     ``_`` (``linear_acceleration.x`` stays, ``First  Channel`` becomes ``First__Channel``)."""
@@ -617,6 +722,7 @@ def write_recording(
     max_full_rate_s: float = 20.0,
     streams: StreamSource | None = None,
     recording_id: str | None = None,
+    wheel_speed: WheelSpeedData | None = None,
 ) -> RecordingSummary:
     """Write the Rerun recording of one run to ``path`` (with its blueprint) and summarise it.
 
@@ -637,8 +743,11 @@ def write_recording(
         recording_id: the recording's id (a UUID string); None: :func:`recording_uuid` of ``run_id``
             and a digest of the in-memory inputs (:func:`inputs_digest`), so identical inputs give
             one id and reopening a rewritten run replaces it in the viewer.
+        wheel_speed: the run's wheel-speed family (:class:`WheelSpeedData`), logged under
+            ``/wheel_speed/`` with its own blueprint tab; None: the run has none.
 
-    The run start is the earliest sample of the wheels, the vehicle signals and the streams.
+    The run start is the earliest sample of the wheels, the vehicle signals, the streams and the
+    wheel-speed steps.
     """
     began = time.perf_counter()
     path = Path(path)
@@ -650,6 +759,9 @@ def write_recording(
     if span is not None:
         firsts.append(int(span[0]))
         lasts.append(int(span[1]))
+    if wheel_speed is not None and len(wheel_speed.steps):
+        firsts.append(int(wheel_speed.steps["time_ns"].min()))
+        lasts.append(int(wheel_speed.steps["time_ns"].max()))
     t0 = min(firsts) if firsts else 0
     duration_s = (max(lasts) - t0) / 1e9 if lasts else 0.0
     windows = _merge([(0.0, float(max_full_rate_s)), *(full_rate_windows_s or [])])
@@ -658,10 +770,18 @@ def write_recording(
     channels = dict(streams.channels()) if streams is not None else {}
     entities = stream_entities(channels)
     stream_paths = list(dict.fromkeys(path.rsplit("/", 1)[0] for path in entities.values()))
-    blueprint = recording_blueprint(list(wheels), list(vehicle), truth is not None, stream_paths)
+    blueprint = recording_blueprint(
+        list(wheels),
+        list(vehicle),
+        truth is not None,
+        stream_paths,
+        wheel_speed=wheel_speed is not None,
+        wheel_speed_truth=wheel_speed is not None and wheel_speed.truth is not None,
+    )
     if recording_id is None:
+        extra = wheel_speed.frames() if wheel_speed is not None else []
         recording_id = recording_uuid(
-            run_id, [inputs_digest(wheels, vehicle, features, modes, truth, windows, decimate_to_hz)]
+            run_id, [inputs_digest(wheels, vehicle, features, modes, truth, windows, decimate_to_hz, extra)]
         )
     _stable_blueprint_ids(blueprint, recording_id)
     # no automatic properties (their start time is the wall clock): name and start are sent below
@@ -698,6 +818,8 @@ def write_recording(
             keep = _lod_index(t_rel, _in_windows(t_rel, windows), decimate_to_hz / SLOW_DIVISOR)
             w.style(f"/vehicle/{name}", rr.SeriesLines(names=name))
             w.scalars(f"/vehicle/{name}", t_rel[keep], x[keep])
+        if wheel_speed is not None:
+            _write_wheel_speed(w, wheel_speed)
         if streams is not None:
             _write_streams(w, streams, entities, windows, decimate_to_hz, max_full_rate_s)
     size = path.stat().st_size
@@ -739,10 +861,12 @@ def inputs_digest(
     truth: pd.DataFrame | None,
     windows_s: Sequence[tuple[float, float]],
     decimate_to_hz: float,
+    extra: Sequence[pd.DataFrame] = (),
 ) -> str:
     """SHA-256 (hex) of the in-memory inputs of :func:`write_recording` other than the streams
     (their channels are hashed by name only: pass ``recording_id`` from the files' hashes, as
-    :func:`pipeline.recording_inputs.recording_inputs` does, to cover their data)."""
+    :func:`pipeline.recording_inputs.recording_inputs` does, to cover their data); ``extra``: further
+    tables (the wheel-speed family's, :meth:`WheelSpeedData.frames`)."""
     digest = hashlib.sha256(repr((list(windows_s), float(decimate_to_hz))).encode())
     for name in sorted(wheels):
         data = wheels[name]
@@ -753,7 +877,7 @@ def inputs_digest(
         digest.update(name.encode())
         for values in vehicle[name]:
             _update_array(digest, values)
-    for frame in (features, modes, truth if truth is not None else pd.DataFrame()):
+    for frame in (features, modes, truth if truth is not None else pd.DataFrame(), *extra):
         digest.update(repr(list(frame.columns)).encode())
         for column in frame.columns:
             _update_array(digest, frame[column].to_numpy())
@@ -780,14 +904,21 @@ def _stable_blueprint_ids(blueprint: rrb.Blueprint, recording_id: str) -> None:
 
 
 def recording_blueprint(
-    wheels: Sequence[str], vehicle: Sequence[str], truth: bool = True, streams: Sequence[str] = ()
+    wheels: Sequence[str],
+    vehicle: Sequence[str],
+    truth: bool = True,
+    streams: Sequence[str] = (),
+    wheel_speed: bool = False,
+    wheel_speed_truth: bool = False,
 ) -> rrb.Blueprint:
     """The default layout. A ``tires`` tab: per wheel (a column each) the three axes with their
     envelope and the edge markers, below them tabs with the features (and truth), the encoder /
-    angular speed, the modes; the vehicle signals in a column on the side. An ``overview`` tab
-    (``streams``: the ``/streams/<stream>`` entity paths): one time-series view per stream, up to
-    ``MAX_STREAM_VIEWS`` (the others are in the viewer's streams tree), with the vehicle column when
-    the run has no tire wheel. The ``tires`` tab is open where there is one.
+    angular speed, the modes; the vehicle signals in a column on the side. With ``wheel_speed`` a
+    ``wheel speeds`` tab (:func:`_wheel_speed_tab`; ``wheel_speed_truth``: the true loss and slip
+    slope beside the estimates). An ``overview`` tab (``streams``: the ``/streams/<stream>`` entity
+    paths): one time-series view per stream, up to ``MAX_STREAM_VIEWS`` (the others are in the
+    viewer's streams tree), with the vehicle column when the run has no tire wheel. The first tab is
+    open: ``tires`` where there is a tire wheel, else ``wheel speeds`` where there are those.
     ``recording_blueprint(...).save(APPLICATION_ID, path)`` writes it as an ``.rbl``;
     :func:`write_recording` sends it inside the recording."""
     columns: list[rrb.Container] = []
@@ -854,11 +985,44 @@ def recording_blueprint(
         columns.append(rrb.Vertical(*side, name="vehicle"))
     shares = [3.0] * len(wheels) + ([1.5] if side else [])
     tires = rrb.Horizontal(*columns, column_shares=shares, name="tires")
-    if not streams:
+    if not streams and not wheel_speed:
         return rrb.Blueprint(tires, collapse_panels=False, auto_views=False)
-    tabs = [tires] if wheels else []
-    tabs.append(_overview_tab(streams, [] if wheels else side))
+    tabs: list[rrb.Container] = [tires] if wheels else []
+    if wheel_speed:
+        tabs.append(_wheel_speed_tab(wheel_speed_truth, _vehicle_views(vehicle)))
+    if streams:
+        tabs.append(_overview_tab(streams, [] if wheels else side))
     return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), collapse_panels=False, auto_views=False)
+
+
+def _vehicle_views(vehicle: Sequence[str]) -> list[rrb.View]:
+    """One time-series view per vehicle signal (new views: a view lives in one container)."""
+    return [rrb.TimeSeriesView(name=name, origin="/", contents=[f"/vehicle/{name}"]) for name in vehicle]
+
+
+def _wheel_speed_tab(truth: bool, side: Sequence[rrb.View]) -> rrb.Container:
+    """The ``wheel speeds`` tab: the estimated loss per wheel, the seed-000 indicators, the slip slope
+    per side, the radius differences (with the true loss and slip slope where ``truth``), the alarm
+    log below them and the vehicle views ``side`` in a column beside."""
+
+    def series(name: str, own: str, true: str | None) -> rrb.TimeSeriesView:
+        contents = [f"/wheel_speed/{own}/**"] + ([f"/wheel_speed/truth/{true}/**"] if truth and true else [])
+        return rrb.TimeSeriesView(name=name, origin="/", contents=contents)
+
+    grid = rrb.Grid(
+        series("pressure loss", "loss", "loss"),
+        series("seed-000 indicators", "indicators", None),
+        series("slip slope", "slip_slope", "slip_slope"),
+        series("radius differences", "delta", None),
+        grid_columns=2,
+        name="estimates",
+    )
+    alarms = rrb.TextLogView(name="alarms", origin="/wheel_speed/alarms")
+    if not side:
+        return rrb.Vertical(grid, alarms, row_shares=[4.0, 1.0], name="wheel speeds")
+    main = rrb.Vertical(grid, alarms, row_shares=[4.0, 1.0], name="wheel speed estimates")
+    vehicle = rrb.Vertical(*side, name="vehicle")
+    return rrb.Horizontal(main, vehicle, column_shares=[3.0, 1.0], name="wheel speeds")
 
 
 def _overview_tab(streams: Sequence[str], side: Sequence[rrb.View]) -> rrb.Container:
