@@ -868,11 +868,30 @@ def campaign_section(
     parts = ["<h2>Wheel speeds: indirect TPMS and road friction</h2>"]
     runs_text = f"{len(runs)} run{'s' if len(runs) != 1 else ''} with a wheel_speed table"
     parts.append(note(f"{runs_text}, {len(frame)} alarm{'s' if len(frame) != 1 else ''}."))
-    parts.append("<h3>Alarms</h3>")
     verdicts = None
+    scores: list[str] = []
     if hours:
         scored = frame["run"].isin(set(hours))
         verdicts = alarm_verdicts(frame[scored], _event_frame(events, set(hours)))
+        per_event, per_method = score_alarms(frame, events, hours, surface_of_slope)
+        scores.append(
+            f"<h3>Per method, over {len(hours)} run{'s' if len(hours) != 1 else ''} with ground truth</h3>"
+        )
+        scores.append(scroll(frame_to_html(per_method, "tpms-methods")))
+        scores.append(_goals_note())
+        scores.append(
+            note(
+                f"hours: driving (> {DRIVING_SPEED_M_S:g} m/s) summed over the scored runs; a false alarm is "
+                "an alarm that detects no truth event; missed counts the undetected events that have a goal."
+            )
+        )
+        scores.append(f"<h3>Detection delay per truth event ({len(per_event)} rows)</h3>")
+        if per_event.empty:
+            scores.append(note("The truth has no deflation or friction change."))
+        else:
+            scores.append(scroll(frame_to_html(_score_table(per_event, starts), "tpms-scores", links)))
+    parts += scores  # the summary first, then the details
+    parts.append("<h3>Alarms</h3>")
     if frame.empty:
         parts.append(note("No alarm in any run."))
     else:
@@ -880,7 +899,7 @@ def campaign_section(
         parts.append(note(ALARMS_NOTE))
     if not hours:
         parts.append(note("No run has ground truth: the alarms are not scored."))
-        return "\n".join(parts)
+    return "\n".join(parts)
     per_event, per_method = score_alarms(frame, events, hours, surface_of_slope)
     parts.append(f"<h3>Detection delay per truth event ({len(per_event)} rows)</h3>")
     if per_event.empty:
