@@ -989,15 +989,27 @@ def recording_blueprint(
         return rrb.Blueprint(tires, collapse_panels=False, auto_views=False)
     tabs: list[rrb.Container] = [tires] if wheels else []
     if wheel_speed:
-        tabs.append(_wheel_speed_tab(wheel_speed_truth, _vehicle_views(vehicle)))
+        tabs.append(_wheel_speed_tab(wheel_speed_truth, _vehicle_views(vehicle, whole_run=True)))
     if streams:
         tabs.append(_overview_tab(streams, [] if wheels else side))
     return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), collapse_panels=False, auto_views=False)
 
 
-def _vehicle_views(vehicle: Sequence[str]) -> list[rrb.View]:
-    """One time-series view per vehicle signal (new views: a view lives in one container)."""
-    return [rrb.TimeSeriesView(name=name, origin="/", contents=[f"/vehicle/{name}"]) for name in vehicle]
+def _whole_run() -> dict[str, Any]:
+    """View arguments that show a time series over the whole run, not a window at the time cursor."""
+    everything = rrb.VisibleTimeRange(
+        TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+    return {"time_ranges": everything, "axis_x": rrb.TimeAxis(view_range=everything.range)}
+
+
+def _vehicle_views(vehicle: Sequence[str], whole_run: bool = False) -> list[rrb.View]:
+    """One time-series view per vehicle signal (new views: a view lives in one container); over the
+    whole run with ``whole_run``."""
+    extra = _whole_run() if whole_run else {}
+    return [
+        rrb.TimeSeriesView(name=name, origin="/", contents=[f"/vehicle/{name}"], **extra) for name in vehicle
+    ]
 
 
 def _wheel_speed_tab(truth: bool, side: Sequence[rrb.View]) -> rrb.Container:
@@ -1007,7 +1019,8 @@ def _wheel_speed_tab(truth: bool, side: Sequence[rrb.View]) -> rrb.Container:
 
     def series(name: str, own: str, true: str | None) -> rrb.TimeSeriesView:
         contents = [f"/wheel_speed/{own}/**"] + ([f"/wheel_speed/truth/{true}/**"] if truth and true else [])
-        return rrb.TimeSeriesView(name=name, origin="/", contents=contents)
+        # the estimates drift over minutes: the views show the whole run, not a window at the cursor
+        return rrb.TimeSeriesView(name=name, origin="/", contents=contents, **_whole_run())
 
     grid = rrb.Grid(
         series("pressure loss", "loss", "loss"),
