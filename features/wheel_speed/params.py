@@ -74,7 +74,7 @@ class WheelSpeedParams:
     reset_inv_slope_var: float = 2.5e-3  # the 1/k variance the filter is reset to after an alarm
     reset_offset_var: float = 1e-7  # ... and the offset's variance
     settled_inv_slope_var: float = 2.25e-4  # a surface is classed only where var(1/k) is below this
-    settle_s: float = 1.5  # a new surface class on both sides is taken once it has held this long, s
+    settle_s: float = 1.0  # a new surface class on both sides is taken once it has held this long, s
     # ... on one side only (split friction; a sudden deflation of a driven wheel looks alike at first)
     side_settle_s: float = 5.0
     # surface classes: slip slope relative to the calibrated (dry asphalt) slope, class boundaries
