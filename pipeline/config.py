@@ -9,13 +9,12 @@ The other packages receive plain values from here, never the parsed file.
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import fnmatch
 import math
 import re
 import tomllib
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -53,7 +52,6 @@ DAQ_KEYS = ("full_scale_v", "bits", "mains_hz")
 CAN_KEYS = ("dbc",)
 INGEST_KEYS = {"csv": ("sample_rate_hz",), "tdms": ("sample_rate_hz",)}  # read by ingest/readers
 RECORDING_KEYS = ("max_full_rate_s", "decimate_to_hz", "full_rate_windows_s", "events")  # reports/recording
-FEATURE_KEYS = tuple(f.name for f in dataclasses.fields(FeatureParams))
 RUN_KEYS = ("id", "maneuver", "speed_m_s", "pressure_kpa", "roles")
 # descriptive keys of a run: kept in RunConfig.extra (some shown in the report), never computed with
 RUN_NUMBER_KEYS = ("daq_rate_hz", "duration_s", "steer_freq_hz", "lateral_g")
@@ -587,43 +585,40 @@ def _ingest_options(p: Problems, document: dict[str, Any]) -> dict[str, dict[str
     return options
 
 
-def _features(p: Problems, document: dict[str, Any]) -> dict[str, float]:
-    """``[features]``: each FeatureParams field within its rule (FEATURE_RULES), and min < max."""
-    table = _plain_section(p, document, "features", FEATURE_KEYS)
+def _numbers(
+    p: Problems,
+    document: dict[str, Any],
+    name: str,
+    rules: Mapping[str, Rule],
+    defaults: Any,
+    below: Sequence[tuple[str, str]],
+) -> dict[str, float]:
+    """A section of numeric settings (a parameter dataclass's fields): each within its rule, and
+    each pair ``(low, high)`` of ``below`` ordered (the given value, or the default of ``defaults``)."""
+    table = _plain_section(p, document, name, tuple(rules))
     values = {}
-    for key in FEATURE_KEYS:
-        value = _ruled(p, table, ("features",), key, FEATURE_RULES[key])
+    for key, rule in rules.items():
+        value = _ruled(p, table, (name,), key, rule)
         if value is not None:
             values[key] = value
-    low, high = "min_contact_angle_deg", "max_contact_angle_deg"
-    defaults = FeatureParams()
-    given = [k for k in (low, high) if k in values]
-    if given and values.get(low, defaults.min_contact_angle_deg) >= values.get(
-        high, defaults.max_contact_angle_deg
-    ):
-        p.add(("features", given[-1]), f"{low} must be below {high}")
+    for low, high in below:
+        given = [k for k in (low, high) if k in values]
+        if given and values.get(low, getattr(defaults, low)) >= values.get(high, getattr(defaults, high)):
+            p.add((name, given[-1]), f"{low} must be below {high}")
     return values
+
+
+def _features(p: Problems, document: dict[str, Any]) -> dict[str, float]:
+    """``[features]``: each FeatureParams field within its rule (FEATURE_RULES), and min < max."""
+    below = (("min_contact_angle_deg", "max_contact_angle_deg"),)
+    return _numbers(p, document, "features", FEATURE_RULES, FeatureParams(), below)
 
 
 def _wheel_speed(p: Problems, document: dict[str, Any]) -> dict[str, float]:
     """``[wheel_speed]``: each WheelSpeedParams field within its rule; the clear thresholds below the
     warning ones and the snow boundary below the gravel one."""
-    table = _plain_section(p, document, "wheel_speed", WHEEL_SPEED_KEYS)
-    values = {}
-    for key in WHEEL_SPEED_KEYS:
-        value = _ruled(p, table, ("wheel_speed",), key, WHEEL_SPEED_RULES[key])
-        if value is not None:
-            values[key] = value
-    defaults = WheelSpeedParams()
-    for low, high in (
-        ("clear_loss", "warn_loss"),
-        ("residual_clear", "residual_warn"),
-        ("snow_below", "gravel_below"),
-    ):
-        given = [k for k in (low, high) if k in values]
-        if given and values.get(low, getattr(defaults, low)) >= values.get(high, getattr(defaults, high)):
-            p.add(("wheel_speed", given[-1]), f"{low} must be below {high}")
-    return values
+    below = (("clear_loss", "warn_loss"), ("residual_clear", "residual_warn"), ("snow_below", "gravel_below"))
+    return _numbers(p, document, "wheel_speed", WHEEL_SPEED_RULES, WheelSpeedParams(), below)
 
 
 def _windows(p: Problems, table: dict[str, Any], parts: Sequence[Part]) -> bool:

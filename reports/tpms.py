@@ -900,21 +900,3 @@ def campaign_section(
     if not hours:
         parts.append(note("No run has ground truth: the alarms are not scored."))
     return "\n".join(parts)
-    per_event, per_method = score_alarms(frame, events, hours, surface_of_slope)
-    parts.append(f"<h3>Detection delay per truth event ({len(per_event)} rows)</h3>")
-    if per_event.empty:
-        parts.append(note("The truth has no deflation or friction change."))
-    else:
-        parts.append(scroll(frame_to_html(_score_table(per_event, starts), "tpms-scores", links)))
-    parts.append(
-        f"<h3>Per method, over {len(hours)} run{'s' if len(hours) != 1 else ''} with ground truth</h3>"
-    )
-    parts.append(scroll(frame_to_html(per_method, "tpms-methods")))
-    parts.append(_goals_note())
-    parts.append(
-        note(
-            f"hours: driving (> {DRIVING_SPEED_M_S:g} m/s) summed over the scored runs; a false alarm is an "
-            "alarm that detects no truth event; missed counts the undetected events that have a goal."
-        )
-    )
-    return "\n".join(parts)

@@ -3,6 +3,7 @@ file, line, key and closest known name; the role catalogue and the unit table; S
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -259,6 +260,13 @@ def test_a_run_has_the_roles_its_patterns_select():
         "vehicle.speed",
     }
     assert {s.role for s in config.channels_for("unlisted")} == set(channels)
+
+
+def test_every_parameter_of_the_families_has_a_rule():
+    from features.wheel_speed.params import WheelSpeedParams
+
+    assert set(cfg.FEATURE_RULES) == {f.name for f in dataclasses.fields(FeatureParams)}
+    assert set(cfg.WHEEL_SPEED_RULES) == {f.name for f in dataclasses.fields(WheelSpeedParams)}
 
 
 def test_wheel_speed_section_and_driven_axle_are_read():
