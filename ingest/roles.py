@@ -31,6 +31,7 @@ OPTIONS = MappingProxyType(
         "full_scale": "sawtooth full scale, V per turn (a positive number, default 5.0)",
         "ppr": "pulses per revolution of a pulse encoder (a positive integer, required in mode pulses)",
         "index_channel": "channel of the encoder's index counter, ingested as <wheel>.encoder_index",
+        "teeth": "teeth of the ABS toothed wheel (a positive integer)",
     }
 )
 
@@ -80,6 +81,8 @@ CATALOGUE: tuple[RoleKind, ...] = (
     RoleKind(WHEEL, "encoder_count", "1", "encoder pulse counter, ppr per turn", _PULSES, _PULSES_ONLY),
     RoleKind(WHEEL, "encoder_index", "1", "encoder index counter, one count per turn"),
     RoleKind(WHEEL, "wheel_speed", "rad/s", "angular speed of the wheel", linear_unit="m/s"),
+    RoleKind(WHEEL, "tooth_count", "1", "ABS toothed-wheel edge counter, one sample per edge", ("teeth",)),
+    RoleKind(WHEEL, "acc_hub", "m/s^2", "vertical acceleration of the wheel hub (unsprung mass), + up"),
     RoleKind("vehicle", "speed", "m/s", "vehicle speed over ground"),
     RoleKind("vehicle", "ax", "m/s^2", "longitudinal acceleration, + forward"),
     RoleKind("vehicle", "ay", "m/s^2", "lateral acceleration, + to the left"),

@@ -391,6 +391,11 @@ def _encoder_options(p: Problems, spec: dict[str, Any], parts: Sequence[Part], k
         p.add((*parts, "ppr"), "a pulse encoder needs its pulses per revolution as an integer", parts)
     if "full_scale" in options:
         _positive(p, spec, parts, "full_scale")
+    teeth = options.get("teeth")
+    if "teeth" in options and (isinstance(teeth, bool) or not isinstance(teeth, int) or teeth <= 0):
+        p.add((*parts, "teeth"), f"teeth of the toothed wheel: expected a positive integer, got {teeth!r}")
+    elif kind.kind == "tooth_count" and "teeth" not in options:
+        p.add((*parts, "teeth"), "a toothed-wheel counter needs its number of teeth as an integer", parts)
     if "index_channel" in options:
         if not isinstance(options["index_channel"], str) or not options["index_channel"]:
             p.add((*parts, "index_channel"), "expected the index counter's channel name as a string")
