@@ -228,6 +228,11 @@ PARSE_CASES = [
         ["runs[0].roles", "matches no role of [channels]"],
     ),
     ({"runs": [{"id": "a", "roles": "FR.*"}]}, ["runs[0].roles: expected a non-empty list"]),
+    ({"channels": {"FL.tooth_count": "FL_Teeth"}}, ["'FL.tooth_count'.teeth: a toothed-wheel counter needs"]),
+    (
+        {"channels": {"FL.tooth_count": {"channel": "t", "teeth": 0}}},
+        ["'FL.tooth_count'.teeth: expected a positive"],
+    ),
     ({"vehicle": {"driven_axle": "fornt"}}, ["vehicle.driven_axle", "did you mean 'front'"]),
     ({"wheel_speed": {"calibration": 60}}, ["wheel_speed.calibration", "did you mean 'calibration_s'"]),
     ({"wheel_speed": {"warn_loss": 1.5}}, ["wheel_speed.warn_loss: expected a number between 0 and 1"]),
