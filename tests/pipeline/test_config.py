@@ -231,7 +231,7 @@ PARSE_CASES = [
     ({"channels": {"FL.tooth_count": "FL_Teeth"}}, ["'FL.tooth_count'.teeth: a toothed-wheel counter needs"]),
     (
         {"channels": {"FL.tooth_count": {"channel": "t", "teeth": 0}}},
-        ["'FL.tooth_count'.teeth: expected a positive"],
+        ["'FL.tooth_count'.teeth: teeth of the toothed wheel: expected a positive integer, got 0"],
     ),
     ({"vehicle": {"driven_axle": "fornt"}}, ["vehicle.driven_axle", "did you mean 'front'"]),
     ({"wheel_speed": {"calibration": 60}}, ["wheel_speed.calibration", "did you mean 'calibration_s'"]),
