@@ -10,9 +10,9 @@ import time
 import numpy as np
 
 from features.family import RoleSeries
+from features.kalman import FilterTuning, track
 from features.wheel_speed import estimate
 from features.wheel_speed.friction import rfi_tuning
-from features.wheel_speed.kalman import FilterTuning, track
 from features.wheel_speed.params import Vehicle, WheelSpeedParams
 
 DURATION_S = 3600.0

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from features.wheel_speed.kalman import FilterTrack, FilterTuning, track
+from features.kalman import FilterTrack, FilterTuning, track
 from features.wheel_speed.params import Vehicle, WheelSpeedParams
 
 SIDES = ("left", "right")

@@ -20,8 +20,8 @@ from collections.abc import Mapping
 import numpy as np
 from scipy import signal
 
+from features.kalman import FilterTrack, FilterTuning, track
 from features.wheel_speed.grid import WHEELS
-from features.wheel_speed.kalman import FilterTrack, FilterTuning, track
 from features.wheel_speed.params import WheelSpeedParams
 
 AXLES = {"front": ("FL", "FR"), "rear": ("RL", "RR")}

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from features.kalman import FilterTuning, track
 from features.wheel_speed import decision, friction, radius, relative
 from features.wheel_speed.grid import WHEELS, common_grid, step_means
-from features.wheel_speed.kalman import FilterTuning, track
 from features.wheel_speed.params import WheelSpeedParams
 
 RNG = np.random.default_rng(12)
