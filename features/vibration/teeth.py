@@ -97,3 +97,22 @@ def uniform_speed(time_ns: np.ndarray, omega: np.ndarray, rate_hz: float) -> tup
     if np.any(empty):
         means[empty] = np.interp(centre[empty].astype(np.float64), time_ns.astype(np.float64), omega)
     return centre, means
+
+
+def harmonic_amplitudes(offsets: np.ndarray) -> np.ndarray:
+    """Amplitude of each harmonic h = 0 .. N/2 of a tooth-offset pattern (1):
+    |2/N sum_j e_j exp(-2 pi i h j / N)|.
+
+    A fixed once-per-revolution disturbance (an unbalanced wheel's centrifugal force, a radial run-out)
+    adds to the first harmonic; the manufacturing errors spread over all of them."""
+    spectrum = np.fft.rfft(np.asarray(offsets, dtype=float), axis=-1)
+    return 2.0 * np.abs(spectrum) / offsets.shape[-1]
+
+
+def first_harmonic_ratio(offsets: np.ndarray) -> np.ndarray:
+    """The first harmonic of the offsets over the median of the others (h = 2 .. N/2 - 1), per row:
+    about 1 for random tooth errors (the ratio of two Rayleigh draws), large where a once-per-revolution
+    disturbance stands out of them (seed 002 §4: imbalance from the pattern of the tooth offsets)."""
+    amplitudes = harmonic_amplitudes(np.atleast_2d(offsets))
+    rest = np.median(amplitudes[:, 2:-1], axis=1)
+    return np.divide(amplitudes[:, 1], rest, out=np.full(len(rest), np.nan), where=rest > 0)

@@ -96,3 +96,43 @@ def test_the_three_trackers_see_the_mode_fall():
         assert 38.0 < before < 45.0 and 37.0 < after < 41.0
         fell = t[(t > 60) & (f < 0.5 * (before + after))]
         assert fell[0] - 60.0 < 5.0  # within 5 s
+
+
+def test_a_once_per_revolution_pattern_stands_out_of_the_tooth_errors():
+    random_rows = np.array([_errors() for _ in range(200)])
+    ratios = teeth.first_harmonic_ratio(random_rows)
+    assert np.median(ratios) == pytest.approx(1.0, abs=0.35)
+    assert np.mean(ratios > 4.0) < 0.01  # random errors rarely look like an unbalance
+    j = np.arange(TEETH)
+    unbalanced = random_rows + 0.006 * np.cos(2 * np.pi * j / TEETH + 0.7)  # a 1/rev pattern of 2 sigma
+    assert np.mean(teeth.first_harmonic_ratio(unbalanced) > 4.0) > 0.95
+
+
+def test_the_psd_peak_of_a_softer_tire_is_lower_and_slower():
+    from features.vibration import corner
+
+    fs, ms, mus, ks, cs = 1000.0, 400.0, 75.0, 40000.0, 3500.0
+    road = np.cumsum(RNG.normal(0.0, 1e-4, int(120 * fs)))  # a rough road profile, m
+
+    def hub_acc(kt: float) -> np.ndarray:
+        a = np.array(
+            [
+                [0, 1, 0, 0],
+                [-ks / ms, -cs / ms, ks / ms, cs / ms],
+                [0, 0, 0, 1],
+                [ks / mus, cs / mus, -(ks + kt) / mus, -cs / mus],
+            ]
+        )
+        b = np.array([[0], [0], [0], [kt / mus]])
+        c = a[3:4]
+        system = signal.StateSpace(a, b, c, np.array([[kt / mus]]))
+        _, y, _ = signal.lsim(system, road, np.arange(len(road)) / fs)
+        return y
+
+    t_ns = (np.arange(len(road)) / fs * 1e9).astype(np.int64)
+    stiff = corner.psd_peaks(t_ns, hub_acc(293864.0), fs)
+    soft = corner.psd_peaks(t_ns, hub_acc(0.4 * 293864.0), fs)
+    assert np.median(soft.freq_hz) < np.median(stiff.freq_hz) - 2.0
+    assert np.median(soft.peak) < 0.7 * np.median(stiff.peak)
+    loss = corner.peak_loss(stiff, int(30e9))
+    assert np.all(np.abs(loss) < 0.6) and np.isnan(corner.peak_loss(stiff, 0)).all()
