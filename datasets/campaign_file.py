@@ -2,7 +2,10 @@
 
 Road runs (:class:`~datasets.road_runs.RoadRunSpec`, no in-tire sensors) list the roles they have in
 ``roles``: in ``full`` those of its ``[channels]`` that their CAN and nav logs carry, in ``tpms`` (whose
-``[channels]`` are the production car's: :func:`road_channel_roles`) all of them.
+``[channels]`` are the production car's: :func:`road_channel_roles`) all of them. A campaign with
+vibration runs (:class:`~datasets.vibration_runs.VibrationRunSpec`) maps their toothed wheels' edge counters
+and hub accelerometers too (:func:`vibration_roles`; the body accelerometers stay unmapped channels), and
+its vibration runs list those roles as well.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ from datasets.model import WHEELS, SimulatedRun
 from datasets.params import G
 from datasets.road_runs import RoadRunSpec
 from datasets.simulate import AXES, daq_channel_name
+from datasets.toothed_wheel import teeth_of
+from datasets.vibration_runs import VibrationRunSpec
 
 ROLE_AXIS = {"radial": "acc_radial", "circ": "acc_circ", "lat": "acc_lat"}
 ROAD_RUN_ROLES = (
@@ -28,8 +33,25 @@ ROAD_RUN_ROLES = (
 )
 
 
+VIBRATION_RUN_ROLES = ("*.tooth_count", "*.acc_hub")
+
+
 def has_road_runs(campaign: Campaign) -> bool:
-    return any(isinstance(spec, RoadRunSpec) for spec in campaign.runs)
+    """Whether the campaign has runs of the production car (road or vibration runs)."""
+    return any(isinstance(spec, RoadRunSpec | VibrationRunSpec) for spec in campaign.runs)
+
+
+def has_vibration_runs(campaign: Campaign) -> bool:
+    return any(isinstance(spec, VibrationRunSpec) for spec in campaign.runs)
+
+
+def vibration_roles() -> dict[str, dict[str, object]]:
+    """The Vector logger's channels: each wheel's edge counter (with its teeth) and hub accelerometer."""
+    roles: dict[str, dict[str, object]] = {}
+    for wheel in WHEELS:
+        roles[f"{wheel}.tooth_count"] = {"channel": f"{wheel}_Teeth", "teeth": teeth_of(wheel)}
+        roles[f"{wheel}.acc_hub"] = {"channel": f"{wheel}_Hub_Acc", "unit": "m/s^2"}
+    return roles
 
 
 def _wheel_speed_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
@@ -64,7 +86,10 @@ def road_channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
 def channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
     """Role -> channel mapping with the scale from stored units to SI."""
     if campaign.channel_map == "road":
-        return road_channel_roles(campaign)
+        roles = road_channel_roles(campaign)
+        if has_vibration_runs(campaign):
+            roles.update(vibration_roles())
+        return roles
     sensors = campaign.sensors
     roles: dict[str, dict[str, object]] = {}
     for wheel in campaign.instrumented_wheels:
@@ -106,6 +131,8 @@ def channel_roles(campaign: Campaign) -> dict[str, dict[str, object]]:
     roles["vehicle.engine_torque"] = {"channel": "Engine.EngineTorque", "scale": 1.0, "unit": "N*m"}
     if has_road_runs(campaign):  # the road runs' roles name it (every run of such a campaign logs it)
         roles["vehicle.engine_speed"] = {"channel": "Engine.EngineSpeed", "unit": "rpm"}
+    if has_vibration_runs(campaign):
+        roles.update(vibration_roles())
     return roles
 
 
@@ -149,6 +176,24 @@ def road_run_entry(spec: RoadRunSpec, run: SimulatedRun, campaign: Campaign) -> 
         "formats": [run.formats.can, run.formats.nav],
         "description": spec.description,
         "roles": roles,
+    }
+
+
+def vibration_run_entry(spec: VibrationRunSpec, run: SimulatedRun, campaign: Campaign) -> dict[str, object]:
+    """The ``[[runs]]`` entry of a vibration run: a road run's, with the road class and the logger's roles."""
+    roles = (
+        [*ROAD_RUN_ROLES, "vehicle.steer_angle"] if campaign.channel_map == "road" else list(ROAD_RUN_ROLES)
+    )
+    return {
+        "id": spec.run_id,
+        "maneuver": spec.maneuver,
+        "pressure_kpa": _pressure_entry(spec),
+        "speed_m_s": run.conditions["speed_m_s"],
+        "duration_s": spec.duration_s,
+        "road_class": spec.road_class,
+        "formats": [run.formats.daq, run.formats.can, run.formats.nav],
+        "description": spec.description,
+        "roles": [*roles, *VIBRATION_RUN_ROLES],
     }
 
 

@@ -1,9 +1,12 @@
-"""Definitions of the generated test campaigns: ``smoke``, ``demo``, ``bench``, ``tpms`` and ``full``.
+"""Definitions of the generated test campaigns: ``smoke``, ``demo``, ``bench``, ``tpms``, ``vibration`` and
+``full``.
 
 Speeds and pressures of the instrumented car's runs are given in the units the test plan of seed 001
 uses (mph, psi) and converted to SI at the edge (``RunSpec.speed_m_s``, ``RunSpec.pressure_kpa``).
 The ``tpms`` campaign is road driving of a car without in-tire sensors (:mod:`datasets.road_runs`),
-for the wheel-speed virtual sensors; ``full`` has the instrumented car's runs and then those.
+for the wheel-speed virtual sensors; ``vibration`` the same car with its ABS toothed wheels' edges and hub
+accelerometers logged (:mod:`datasets.vibration_runs`); ``full`` has the instrumented car's runs, then the
+``tpms`` runs, then the ``vibration`` runs.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from dataclasses import dataclass, field
 from datasets.model import WHEELS, RunFormats
 from datasets.params import SensorParams, TireParams, VehicleParams
 from datasets.road_runs import RoadRunSpec, tpms_runs
+from datasets.vibration_runs import VibrationRunSpec, vibration_runs
 
 MPH_TO_M_S = 0.44704
 PSI_TO_KPA = 6.894757
@@ -59,7 +63,7 @@ class Campaign:
     """
 
     name: str
-    runs: tuple[RunSpec | RoadRunSpec, ...]
+    runs: tuple[RunSpec | RoadRunSpec | VibrationRunSpec, ...]
     instrumented_wheels: tuple[str, ...] = ("FR", "RL")
     channel_map: str = "instrumented"
     start_time_utc: str = "2017-06-14T14:00:00"
@@ -282,12 +286,13 @@ CAMPAIGNS = {
     "demo": lambda: Campaign("demo", _demo_runs()),
     "bench": lambda: Campaign("bench", _bench_runs()),
     "tpms": lambda: Campaign("tpms", tpms_runs(), instrumented_wheels=(), channel_map="road"),
-    "full": lambda: Campaign("full", (*_full_runs(), *tpms_runs())),
+    "vibration": lambda: Campaign("vibration", vibration_runs(), instrumented_wheels=(), channel_map="road"),
+    "full": lambda: Campaign("full", (*_full_runs(), *tpms_runs(), *vibration_runs())),
 }
 
 
 def get_campaign(name: str) -> Campaign:
-    """The campaign called ``name`` (smoke, demo, bench, tpms or full)."""
+    """The campaign called ``name`` (smoke, demo, bench, tpms, vibration or full)."""
     try:
         return CAMPAIGNS[name]()
     except KeyError:

@@ -18,13 +18,15 @@ import numpy as np
 import pyarrow.parquet as pq
 import tomli_w
 
-from datasets.campaign_file import campaign_document, road_run_entry, run_entry
-from datasets.campaigns import get_campaign
+from datasets.campaign_file import campaign_document, road_run_entry, run_entry, vibration_run_entry
+from datasets.campaigns import Campaign, RunSpec, get_campaign
 from datasets.errors import DatasetError
-from datasets.model import SimulatedRun
+from datasets.model import DaqRecording, SimulatedRun
 from datasets.road_runs import RoadRunSpec
 from datasets.road_simulate import simulate_road_run
 from datasets.simulate import NoiseModel, calibrate_noise, simulate_run
+from datasets.vibration_runs import VibrationRunSpec
+from datasets.vibration_simulate import simulate_vibration_run
 from datasets.writers import write_raw_files
 from datasets.writers.atomic import atomic_path
 
@@ -59,8 +61,8 @@ def _write_json(data: dict, path: Path) -> None:
 
 def write_truth(run: SimulatedRun, noise: NoiseModel, truth_dir: Path) -> list[Path]:
     """Ground truth of one run: revolutions, signals, clock offsets and run conditions, and the
-    events of a run that has them. The noise model of the in-tire channels is written for runs
-    with a DAQ."""
+    events and further tables (``teeth.parquet``) of a run that has them. The noise model of the in-tire
+    channels is written for runs with the instrumented car's DAQ."""
     truth_dir.mkdir(parents=True, exist_ok=True)
     paths = [
         truth_dir / "revolutions.parquet",
@@ -72,7 +74,7 @@ def write_truth(run: SimulatedRun, noise: NoiseModel, truth_dir: Path) -> list[P
     _write_parquet(run.truth_signals, paths[1])
     _write_json({"description": CLOCK_NOTES[run.daq is not None], "offsets_s": run.clock_offsets_s}, paths[2])
     about: dict[str, object] = {"run_id": run.run_id, "conditions": run.conditions}
-    if run.daq is not None:
+    if isinstance(run.daq, DaqRecording):
         about["noise"] = {
             "white_density_m2_s4_hz": noise.white_density,
             "mains_amplitude_m_s2": noise.mains_amplitude,
@@ -81,6 +83,9 @@ def write_truth(run: SimulatedRun, noise: NoiseModel, truth_dir: Path) -> list[P
     if run.truth_events is not None:
         paths.append(truth_dir / "events.parquet")
         _write_parquet(run.truth_events, paths[-1])
+    for name, table in sorted(run.truth_tables.items()):
+        paths.append(truth_dir / name)
+        _write_parquet(table, paths[-1])
     return paths
 
 
@@ -99,6 +104,17 @@ def _range(values: np.ndarray) -> tuple[float, float]:
     return (float(np.min(values)), float(np.max(values)))
 
 
+def _run_entry(
+    spec: RunSpec | RoadRunSpec | VibrationRunSpec, run: SimulatedRun, campaign: Campaign
+) -> dict[str, object]:
+    """The ``[[runs]]`` entry of ``spec`` in ``campaign.toml``."""
+    if isinstance(spec, RoadRunSpec):
+        return road_run_entry(spec, run, campaign)
+    if isinstance(spec, VibrationRunSpec):
+        return vibration_run_entry(spec, run, campaign)
+    return run_entry(spec, run)
+
+
 def generate_campaign(
     name: str, seed: int, logdir: Path, progress: Callable[[RunSummary], None] | None = None
 ) -> list[RunSummary]:
@@ -112,6 +128,8 @@ def generate_campaign(
         started = time.perf_counter()
         if isinstance(spec, RoadRunSpec):
             run = simulate_road_run(spec, campaign, index, seed)
+        elif isinstance(spec, VibrationRunSpec):
+            run = simulate_vibration_run(spec, campaign, index, seed)
         else:
             run = simulate_run(spec, campaign, index, noise, seed)
         tmp_dir = logdir / f".tmp-{spec.run_id}-{os.getpid()}"
@@ -138,9 +156,7 @@ def generate_campaign(
             fz_n=_range(revs.column("fz_n").to_numpy()),
         )
         summaries.append(summary)
-        entries.append(
-            road_run_entry(spec, run, campaign) if isinstance(spec, RoadRunSpec) else run_entry(spec, run)
-        )
+        entries.append(_run_entry(spec, run, campaign))
         if progress is not None:
             progress(summary)
     try:

@@ -56,6 +56,35 @@ class DaqRecording:
 
 
 @dataclass(frozen=True)
+class TimedGroup:
+    """One channel group of a logger with its own sample times (irregular allowed: one sample per
+    event, e.g. a toothed wheel's edges).
+
+    Attributes:
+        name: MDF channel-group (acquisition) name.
+        time_s: sample times, s since the recording's ``start_time_ns`` (float64, increasing).
+        channels: the channels, each with one value per sample time.
+        comment: description of the group.
+    """
+
+    name: str
+    time_s: np.ndarray
+    channels: tuple[DaqChannel, ...]
+    comment: str = ""
+
+
+@dataclass(frozen=True)
+class GroupedDaq:
+    """A logger recording of several channel groups on one clock, each with its own time base.
+
+    ``start_time_ns``: Unix epoch ns of the recording's start (the groups' time 0), logger clock.
+    """
+
+    start_time_ns: int
+    groups: tuple[TimedGroup, ...]
+
+
+@dataclass(frozen=True)
 class VehicleBus:
     """Vehicle signals on the true clock at ``rate_hz``, the source for CAN, IMU and GPS writers.
 
@@ -142,13 +171,15 @@ class CanSchedule:
 class SimulatedRun:
     """One simulated test run: raw sources plus ground truth.
 
-    ``daq`` is None for a run without in-tire sensors (``formats.daq`` = ``none``); ``truth_events``
-    is the ``truth/events.parquet`` table of runs with discrete events (None: no such file).
+    ``daq`` is None for a run without in-tire sensors (``formats.daq`` = ``none``), a
+    :class:`GroupedDaq` for a logger of several time bases (MDF4 only); ``truth_events`` is the
+    ``truth/events.parquet`` table of runs with discrete events (None: no such file); ``truth_tables``
+    more truth tables by file name (``teeth.parquet``).
     """
 
     run_id: str
     formats: RunFormats
-    daq: DaqRecording | None
+    daq: DaqRecording | GroupedDaq | None
     vehicle: VehicleBus
     clock_offsets_s: dict[str, float]  # device -> offset added to true time: "daq", "can", "nav"
     truth_revolutions: pa.Table
@@ -156,3 +187,4 @@ class SimulatedRun:
     conditions: dict[str, object] = field(default_factory=dict)
     can: CanSchedule = field(default_factory=CanSchedule)
     truth_events: pa.Table | None = None
+    truth_tables: dict[str, pa.Table] = field(default_factory=dict)

@@ -41,7 +41,8 @@ def _build_parser() -> argparse.ArgumentParser:
         choices=tuple(CAMPAIGNS),
         help=(
             "which campaign: smoke (4 short runs, every format), demo (16 runs), "
-            "tpms (23 four-wheel CAN runs), full (default: demo)"
+            "tpms (23 four-wheel CAN runs), vibration (7 runs with ABS tooth edges and hub accelerations), "
+            "full (default: demo)"
         ),
     )
     gen.add_argument("--seed", type=int, default=1, help="random seed (same seed, same files)")

@@ -17,7 +17,7 @@ from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
 from nptdms.timestamp import TdmsTimestamp
 
 from datasets.errors import WriterError
-from datasets.model import DaqChannel, DaqRecording, SimulatedRun
+from datasets.model import DaqChannel, DaqRecording, GroupedDaq, SimulatedRun
 from datasets.writers.atomic import atomic_path
 
 AUTHOR = "tirepipe synthetic test campaign"
@@ -129,12 +129,53 @@ def _mdf_file_history(start_time_ns: int) -> FileHistory:
     return history
 
 
+def _mdf_header(mdf: MDF, start_time_ns: int, subject: str) -> None:
+    mdf.header.start_time = utc_datetime(start_time_ns)
+    mdf.header.abs_time = int(start_time_ns)
+    mdf.header.author = AUTHOR
+    mdf.header.project = "tirepipe"
+    mdf.header.subject = subject
+    mdf.file_history.append(_mdf_file_history(start_time_ns))
+
+
+def write_mdf4_groups(run: SimulatedRun, path: Path) -> Path:
+    """Write a :class:`~datasets.model.GroupedDaq` as MDF 4.10: one channel group per group, each with
+    its own master channel (seconds since the header start time, float64; irregular for edge groups)."""
+    daq = run.daq
+    with atomic_path(path) as tmp:
+        mdf = MDF(version="4.10")
+        try:
+            _mdf_header(mdf, daq.start_time_ns, run.run_id)
+            for group in daq.groups:
+                if any(len(ch.values) != len(group.time_s) for ch in group.channels):
+                    raise WriterError(path, f"group {group.name!r}: channels and times differ in length")
+                timestamps = np.asarray(group.time_s, dtype=np.float64)
+                signals = [
+                    Signal(
+                        samples=_channel_values(ch, path),
+                        timestamps=timestamps,
+                        name=ch.name,
+                        unit=ch.unit,
+                        comment=ch.description,
+                    )
+                    for ch in group.channels
+                ]
+                mdf.append(signals, acq_name=group.name, comment=group.comment)
+            mdf.save(tmp, overwrite=True, add_history_block=False)
+        finally:
+            mdf.close()
+    return path
+
+
 def write_mdf4(run: SimulatedRun, path: Path) -> Path:
-    """Write ``run.daq`` as MDF 4.10: one channel group (acquisition name = DAQ group).
+    """Write ``run.daq`` as MDF 4.10: one channel group (acquisition name = DAQ group), or one per
+    group of a :class:`~datasets.model.GroupedDaq` (:func:`write_mdf4_groups`).
 
     Timestamps are seconds since the header start time, which is the first sample (UTC, ns-exact
     in the header's ``abs_time``).
     """
+    if isinstance(run.daq, GroupedDaq):
+        return write_mdf4_groups(run, path)
     daq = run.daq
     with atomic_path(path) as tmp:
         _check_lengths(daq, path)
@@ -151,12 +192,7 @@ def write_mdf4(run: SimulatedRun, path: Path) -> Path:
         ]
         mdf = MDF(version="4.10")
         try:
-            mdf.header.start_time = utc_datetime(daq.start_time_ns)
-            mdf.header.abs_time = int(daq.start_time_ns)
-            mdf.header.author = AUTHOR
-            mdf.header.project = "tirepipe"
-            mdf.header.subject = run.run_id
-            mdf.file_history.append(_mdf_file_history(daq.start_time_ns))
+            _mdf_header(mdf, daq.start_time_ns, run.run_id)
             mdf.append(signals, acq_name=daq.group, comment=f"NI DAQ, {daq.sample_rate_hz:g} Hz")
             mdf.save(tmp, overwrite=True, add_history_block=False)
         finally:
@@ -194,6 +230,8 @@ _DAQ_WRITERS = {"tdms": write_tdms, "mdf4": write_mdf4, "csv": write_csv}
 def write_daq(run: SimulatedRun, run_dir: Path) -> Path:
     """Write the DAQ recording in ``run.formats.daq`` into ``run_dir``; returns the file path."""
     fmt = run.formats.daq
+    if isinstance(run.daq, GroupedDaq) and fmt != "mdf4":
+        raise WriterError(run_dir, f"a logger of several time bases is written as mdf4, not {fmt!r}")
     if fmt not in _DAQ_WRITERS:
         raise WriterError(run_dir, f"unknown DAQ format {fmt!r} (expected one of {sorted(_DAQ_WRITERS)})")
     return _DAQ_WRITERS[fmt](run, run_dir / DAQ_FILE_NAMES[fmt])

@@ -239,7 +239,8 @@ def test_full_appends_the_tpms_runs() -> None:
     full = get_campaign("full")
     road = [s.run_id for s in full.runs if isinstance(s, RoadRunSpec)]
     assert road == [s.run_id for s in tpms_runs()]
-    assert full.runs[-len(road) :] == tpms_runs()
+    first = full.runs.index(tpms_runs()[0])
+    assert full.runs[first : first + len(road)] == tpms_runs()
 
 
 # --- campaign.toml --------------------------------------------------------------------------------
