@@ -3,7 +3,8 @@
 A :class:`VibrationRunSpec` is straight driving on an ISO 8608 road at a scripted speed (held, or a
 ramp between two speeds) with what happens to the wheels: deflations (:class:`~datasets.road_runs.Deflation`)
 and unbalance masses at the rim. Every run drives at least :data:`CALIBRATION_S` with nothing wrong
-first (the calibration window of the vibration family); an unbalance is there from the start.
+first (the calibration window of the vibration family); an unbalance appears after it (a balance weight
+comes off).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ class VibrationRunSpec:
         speed_kmh: (start, end) target speed, km/h; the speed holds at ``start`` for ``ramp_start_s``,
             then changes linearly to ``end`` over ``ramp_s`` and holds there.
         start_pressure_kpa: every wheel's pressure at the start, kPa.
-        unbalance_kg: wheel -> unbalance mass at the rim from the start, kg.
+        unbalance_kg: wheel -> unbalance mass at the rim, kg, from ``unbalance_from_s`` on (over 1 s).
         road_class: ISO 8608 class of the road (A-D).
     """
 
@@ -42,6 +43,7 @@ class VibrationRunSpec:
     start_pressure_kpa: float = NOMINAL_PRESSURE_KPA
     deflations: tuple[Deflation, ...] = ()
     unbalance_kg: dict[str, float] = field(default_factory=dict)
+    unbalance_from_s: float = 0.0
     road_class: str = "B"
     formats: RunFormats = field(default_factory=lambda: RunFormats(daq="mdf4"))
     description: str = ""
@@ -53,6 +55,11 @@ class VibrationRunSpec:
     def pressure_kpa(self) -> dict[str, float]:
         """Starting pressure of each wheel, kPa."""
         return dict.fromkeys(WHEELS, self.start_pressure_kpa)
+
+    def unbalance_share(self, t_s: np.ndarray) -> np.ndarray:
+        """How much of ``unbalance_kg`` acts at the times ``t_s`` (s): 0 before ``unbalance_from_s``,
+        rising linearly to 1 over the next second."""
+        return np.clip(np.asarray(t_s) - self.unbalance_from_s, 0.0, 1.0)
 
     def target_speed_m_s(self, t_s: np.ndarray) -> np.ndarray:
         """The scripted speed (m/s) at the times ``t_s`` (s)."""
@@ -81,7 +88,11 @@ def _imbalance(run_id: str, wheel: str, grams: int) -> VibrationRunSpec:
         180.0,
         (100.0, 100.0),
         unbalance_kg={wheel: grams / 1000.0},
-        description=f"straight at 100 km/h on a class B road; {grams} g at the rim of {wheel} from the start",
+        unbalance_from_s=CALIBRATION_S,
+        description=(
+            f"straight at 100 km/h on a class B road; {wheel} loses a balance weight at "
+            f"{CALIBRATION_S:.0f} s: {grams} g of unbalance at the rim from then on"
+        ),
     )
 
 

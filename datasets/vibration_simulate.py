@@ -144,6 +144,7 @@ def _wheel(
     mass = spec.unbalance_kg.get(wheel, 0.0)
     if mass > 0.0:
         unbalance = unbalance_angle_rad(mass, omega, angle, phase, campaign.tire.nominal_radius_m)
+        unbalance = unbalance * spec.unbalance_share(t_fine)  # the offset is linear in the mass
         angle = angle + unbalance
         speed = omega + torsional + np.gradient(unbalance, 1.0 / FINE_RATE_HZ)
     else:
@@ -215,12 +216,14 @@ def _extra_signal_columns(state: VibrationState, spec: VibrationRunSpec, campaig
     unsprung resonance (Hz)."""
     corner = QuarterCar(sprung_mass_kg=campaign.vehicle.mass_kg / 4.0)
     columns: dict[str, tuple[np.ndarray, str]] = {}
-    n = len(state.t_s)
     for wheel in WHEELS:
         pressure = state.conditions.pressure_kpa[wheel]
         kt = tire_stiffness_n_m(pressure, campaign.tire)
         columns[f"{wheel}_torsional_mode_hz"] = (tire_model.torsional_mode_hz(pressure, campaign.tire), "Hz")
-        columns[f"{wheel}_unbalance_kg"] = (np.full(n, spec.unbalance_kg.get(wheel, 0.0)), "kg")
+        columns[f"{wheel}_unbalance_kg"] = (
+            spec.unbalance_kg.get(wheel, 0.0) * spec.unbalance_share(state.t_s),
+            "kg",
+        )
         columns[f"{wheel}_tire_stiffness_n_m"] = (kt, "N/m")
         columns[f"{wheel}_unsprung_resonance_hz"] = (unsprung_resonance_hz(corner, kt), "Hz")
     return columns
@@ -237,9 +240,10 @@ def vibration_signals_table(
 
 
 def imbalance_events(spec: VibrationRunSpec, start_ns: int) -> list[dict[str, object]]:
-    """One ``imbalance`` row per unbalanced wheel: from the run start, magnitude = the mass, kg."""
+    """One ``imbalance`` row per unbalanced wheel: when it appears, magnitude = the mass, kg."""
+    t_ns = start_ns + round(spec.unbalance_from_s * 1e9)
     return [
-        {"event": "imbalance", "wheel": w, "t_ns": start_ns, "magnitude": m, "t_detectable_ns": None}
+        {"event": "imbalance", "wheel": w, "t_ns": t_ns, "magnitude": m, "t_detectable_ns": None}
         for w, m in sorted(spec.unbalance_kg.items())
     ]
 

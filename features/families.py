@@ -7,8 +7,9 @@ from __future__ import annotations
 
 from features import tire, wheel_speed
 from features.family import Family
+from features.vibration import family as vibration
 
-FAMILIES: tuple[Family, ...] = (tire.FAMILY, wheel_speed.FAMILY)
+FAMILIES: tuple[Family, ...] = (tire.FAMILY, wheel_speed.FAMILY, vibration.FAMILY)
 
 
 def family_tables() -> tuple[str, ...]:

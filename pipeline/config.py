@@ -22,6 +22,8 @@ from typing import Any
 
 from datasets.maneuvers import MANEUVERS as GENERATED_MANEUVERS
 from features.tables import FeatureParams
+from features.vibration.params import PARAM_KEYS as VIBRATION_KEYS
+from features.vibration.params import VibrationParams
 from features.wheel_speed.params import PARAM_KEYS as WHEEL_SPEED_KEYS
 from features.wheel_speed.params import WheelSpeedParams
 from ingest import roles, units
@@ -41,6 +43,7 @@ SECTIONS = (
     "daq",
     "features",
     "wheel_speed",
+    "vibration",
     "recordings",
 )
 CAMPAIGN_KEYS = ("name", "source", "seed", "description")
@@ -106,6 +109,7 @@ class CampaignConfig:
     daq_mains_hz: float | None = None  # [daq] mains_hz: the hum of the DAQ's power supply
     features: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [features], floats
     wheel_speed: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [wheel_speed]
+    vibration: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [vibration]
     recordings: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))  # [recordings]
 
     def run(self, run_id: str) -> RunConfig:
@@ -282,6 +286,8 @@ WHEEL_SPEED_RULES = MappingProxyType(
         for key in WHEEL_SPEED_KEYS
     }
 )
+# [vibration]: every field of VibrationParams, all positive
+VIBRATION_RULES = MappingProxyType(dict.fromkeys(VIBRATION_KEYS, POSITIVE))
 # [[runs]]: the numeric keys of a run
 RUN_RULES = MappingProxyType(
     {
@@ -626,6 +632,12 @@ def _wheel_speed(p: Problems, document: dict[str, Any]) -> dict[str, float]:
     return _numbers(p, document, "wheel_speed", WHEEL_SPEED_RULES, WheelSpeedParams(), below)
 
 
+def _vibration(p: Problems, document: dict[str, Any]) -> dict[str, float]:
+    """``[vibration]``: each VibrationParams field positive, the band's low edge below its high one."""
+    below = (("band_low_hz", "band_high_hz"),)
+    return _numbers(p, document, "vibration", VIBRATION_RULES, VibrationParams(), below)
+
+
 def _windows(p: Problems, table: dict[str, Any], parts: Sequence[Part]) -> bool:
     """``full_rate_windows_s``: a list of ``[start_s, end_s]``, finite, 0 <= start <= end."""
     windows = table["full_rate_windows_s"]
@@ -698,6 +710,7 @@ def parse_config(document: dict[str, Any], source: Path | None = None, text: str
     _integer(p, daq, ("daq",), "bits", 1, 64)
     features = _features(p, document)
     wheel_speed = _wheel_speed(p, document)
+    vibration = _vibration(p, document)
     recordings = _recordings(p, document)
     p.raise_if_any()
     return CampaignConfig(
@@ -712,6 +725,7 @@ def parse_config(document: dict[str, Any], source: Path | None = None, text: str
         daq_mains_hz=mains,
         features=MappingProxyType(features),
         wheel_speed=MappingProxyType(wheel_speed),
+        vibration=MappingProxyType(vibration),
         recordings=MappingProxyType(recordings),
     )
 

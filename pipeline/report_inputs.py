@@ -47,6 +47,7 @@ TRUTH_COLUMNS = {
 }
 WHEEL_SPEED_TABLE = "wheel_speed"
 ALARMS_TABLE = "tpms_alarms"
+ALARM_TABLES = (ALARMS_TABLE, "vibration_alarms")  # the families' alarms, gathered into reports/tpms.parquet
 HOURS_COLUMNS = ("time_ns", "speed_m_s")  # what the campaign page needs of the wheel_speed table
 TRUTH_SIGNAL = re.compile(r"^(FL|FR|RL|RR)_(pressure_kpa|slip_slope|radius_m)$")
 TRUTH_STEP_S = 0.1  # the truth signals (100 Hz) are thinned to this step for the pages, s
@@ -233,7 +234,12 @@ def _wheel_speed_inputs(
     """The wheel-speed fields of :class:`ReportInputs`: the family's tables and, for the runs with
     ground truth, their truth, driving hours and the surface classifier."""
     steps = _table(out, WHEEL_SPEED_TABLE, runs, None if detail else HOURS_COLUMNS)
-    fields: dict[str, object] = {"wheel_speed": steps, "tpms_alarms": _table(out, ALARMS_TABLE, runs)}
+    alarms = [_table(out, name, runs) for name in ALARM_TABLES]
+    alarms = [frame for frame in alarms if not frame.empty]
+    fields: dict[str, object] = {
+        "wheel_speed": steps,
+        "tpms_alarms": pd.concat(alarms, ignore_index=True) if alarms else pd.DataFrame(),
+    }
     if steps.empty:
         return fields
     logdir = _logdir(out)

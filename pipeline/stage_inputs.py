@@ -14,7 +14,7 @@ from pipeline import versions
 from pipeline.config import CampaignConfig
 from pipeline.ingest_stage import campaign_config
 
-FEATURE_TABLES = ("features", "wheel_speed", "vehicle", "wheels", "daq", "channels")
+FEATURE_TABLES = ("features", "wheel_speed", "vibration", "vehicle", "wheels", "daq", "channels")
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,3 @@
-"""Vibration analysis of the wheels from the ABS toothed wheels' edges (seed 002 §4): the tooth
-calibration (:mod:`features.vibration.teeth`) and the torsional-mode trackers
-(:mod:`features.vibration.modes`). Not yet a registered family: the family module, its decisions and its
-report section come with issue 13's generated campaign."""
+"""Vibration analysis of the wheels (issue 13): the tire's torsional mode in the ABS toothed wheel's
+speed, the tooth calibration and imbalance (seed 002 §4), and the corners' unsprung resonance in the hub
+accelerations (seed 000 §2.2). The family is :data:`features.vibration.family.FAMILY`."""

@@ -62,25 +62,28 @@ def fft_mode(
     fs: float,
     batch_s: float = 30.0,
     band_hz: tuple[float, float] = BAND_HZ,
+    smooth_hz: float = 2.0,
 ) -> ModeTrack:
-    """The periodogram peak in ``band_hz`` of each batch of ``batch_s`` (Welch, 4 s segments, half
-    overlap), at each batch's centre."""
+    """The peak in ``band_hz`` of each batch's smoothed periodogram (Welch, 4 s segments, half overlap,
+    then a moving mean over ``smooth_hz`` across frequency: the mode is a broad peak, a few Hz wide,
+    whose raw maximum wanders with the noise), with a parabolic sub-bin estimate, at each batch's centre."""
     n = int(batch_s * fs)
-    starts = range(0, len(v) - n + 1, n)
     times, freqs, powers = [], [], []
     nperseg = min(n, int(4.0 * fs))
-    for start in starts:
+    for start in range(0, len(v) - n + 1, n):
         chunk = v[start : start + n]
         f, pxx = signal.welch(chunk - np.mean(chunk), fs=fs, nperseg=nperseg, detrend="linear")
+        width = max(1, round(smooth_hz / (f[1] - f[0])))
+        smooth = np.convolve(pxx, np.ones(width) / width, mode="same")
         inside = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))
-        k = inside[np.argmax(pxx[inside])]
+        k = inside[np.argmax(smooth[inside])]
         shift = 0.0
-        if 0 < k < len(pxx) - 1:  # parabola through the peak bin and its neighbours (in dB)
-            a, b, c = (10.0 * np.log10(pxx[k + d] + 1e-300) for d in (-1, 0, 1))
+        if 0 < k < len(smooth) - 1:  # parabola through the peak bin and its neighbours (in dB)
+            a, b, c = (10.0 * np.log10(smooth[k + d] + 1e-300) for d in (-1, 0, 1))
             denom = a - 2.0 * b + c
             shift = 0.5 * (a - c) / denom if denom != 0 else 0.0
         freqs.append(f[k] + shift * (f[1] - f[0]))
-        powers.append(10.0 * np.log10(pxx[k] + 1e-300))
+        powers.append(10.0 * np.log10(smooth[k] + 1e-300))
         times.append(int(time_ns[start + n // 2]))
     return ModeTrack(np.asarray(times, dtype=np.int64), np.asarray(freqs), np.asarray(powers))
 

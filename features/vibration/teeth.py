@@ -116,3 +116,20 @@ def first_harmonic_ratio(offsets: np.ndarray) -> np.ndarray:
     amplitudes = harmonic_amplitudes(np.atleast_2d(offsets))
     rest = np.median(amplitudes[:, 2:-1], axis=1)
     return np.divide(amplitudes[:, 1], rest, out=np.full(len(rest), np.nan), where=rest > 0)
+
+
+def first_harmonic(offsets: np.ndarray) -> np.ndarray:
+    """The complex first harmonic 2/N sum_j e_j exp(-2 pi i j / N) of each row of tooth offsets (1)."""
+    rows = np.atleast_2d(offsets)
+    return 2.0 * np.fft.rfft(rows, axis=-1)[:, 1] / rows.shape[-1]
+
+
+def edge_offsets_rad(offsets: np.ndarray) -> np.ndarray:
+    """The angle error of each tooth's edge (rad, zero mean), from the teeth's relative interval errors
+    (1): an edge sits where the intervals before it end, so its error is their running sum times the
+    pitch. Row-wise for a 2-D array."""
+    rows = np.atleast_2d(offsets)
+    pitch = 2.0 * np.pi / rows.shape[-1]
+    edges = np.cumsum(rows, axis=-1) * pitch
+    edges = edges - edges.mean(axis=-1, keepdims=True)
+    return edges if np.ndim(offsets) == 2 else edges[0]

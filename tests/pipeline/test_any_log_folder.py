@@ -54,6 +54,7 @@ def test_features_of_runs_without_roles_are_skipped_with_the_roles_they_need(tmp
     reasons = {
         "tire": "needs <wheel>.acc_radial, <wheel>.acc_circ and <wheel>.acc_lat",
         "wheel_speed": "needs FL.wheel_speed, FR.wheel_speed, RL.wheel_speed and RR.wheel_speed",
+        "vibration": "needs <wheel>.tooth_count or <wheel>.acc_hub",
     }
     for run in RUNS:
         mine = {r["family"]: r for r in rows if r["run"] == run}

@@ -268,10 +268,12 @@ def test_a_run_has_the_roles_its_patterns_select():
 
 
 def test_every_parameter_of_the_families_has_a_rule():
+    from features.vibration.params import VibrationParams
     from features.wheel_speed.params import WheelSpeedParams
 
     assert set(cfg.FEATURE_RULES) == {f.name for f in dataclasses.fields(FeatureParams)}
     assert set(cfg.WHEEL_SPEED_RULES) == {f.name for f in dataclasses.fields(WheelSpeedParams)}
+    assert set(cfg.VIBRATION_RULES) == {f.name for f in dataclasses.fields(VibrationParams)}
 
 
 def test_wheel_speed_section_and_driven_axle_are_read():
