@@ -8,6 +8,7 @@ from benchmarks import (
     bench_ingest_memory,
     bench_pipeline,
     bench_tdms,
+    bench_vibration,
     bench_wheel_speed,
 )
 
@@ -19,4 +20,5 @@ if __name__ == "__main__":
     bench_ingest_memory.main()
     bench_features.main()
     bench_wheel_speed.main()
+    bench_vibration.main()
     bench_pipeline.main()
