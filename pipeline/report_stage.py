@@ -110,7 +110,11 @@ def _tpms_scores(inputs: ReportInputs) -> pd.DataFrame:
     from reports import tpms
 
     per_event, _ = tpms.score_alarms(
-        inputs.tpms_alarms, inputs.tpms_events, inputs.driving_hours, inputs.surface_of_slope
+        inputs.tpms_alarms,
+        inputs.tpms_events,
+        inputs.driving_hours,
+        inputs.surface_of_slope,
+        tpms.family_runs(inputs.families),
     )
     return per_event
 

@@ -606,6 +606,7 @@ def _index_page(
                 inputs.driving_hours,
                 inputs.surface_of_slope,
                 run_page_name,
+                tpms.family_runs(inputs.families),
             )
         )
     return _page(title, "\n".join(body))

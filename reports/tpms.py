@@ -49,6 +49,7 @@ __all__ = [
 
 DEFLATION = "deflation"
 FRICTION = "friction_change"
+IMBALANCE = "imbalance"
 WHEELS = ("FL", "FR", "RL", "RR")
 SIDES = {"left": ("FL", "RL"), "right": ("FR", "RR")}
 ALARM_COLUMNS = ("run", "wheel", "event", "detected_ns", "estimate", "method", "surface")
@@ -80,7 +81,23 @@ PER_METHOD_COLUMNS = (
 )
 # the methods scored on each kind of truth event (others found among the alarms are scored too);
 # the seed-000 elimination names wheels, so it is not scored on diffusion (wheel "")
-DEFAULT_METHODS = {DEFLATION: ("wheel_radius", "relative_speed"), FRICTION: ("rfi",)}
+DEFAULT_METHODS = {
+    DEFLATION: ("wheel_radius", "relative_speed"),
+    FRICTION: ("rfi",),
+    IMBALANCE: ("tooth_pattern",),
+}
+# the family behind each method: a method is scored only on the runs its family ran on (when told)
+METHOD_FAMILY = {
+    "wheel_radius": "wheel_speed",
+    "relative_speed": "wheel_speed",
+    "rfi": "wheel_speed",
+    "fft": "vibration",
+    "ar2_rls": "vibration",
+    "kalman": "vibration",
+    "quarter_car": "vibration",
+    "tooth_pattern": "vibration",
+}
+IMBALANCE_GOAL_S = 10.0  # a lost balance weight flagged within this, s (the seed gives no time)
 NAMED_ONLY_METHODS = frozenset({"relative_speed"})
 NAMED_GOAL_S = 60.0  # one or two tires: flagged within this after t_detectable_ns, s
 DIFFUSION_GOAL_S = 1200.0  # all four tires (wheel ""): within this, s
@@ -171,7 +188,7 @@ def _event_frame(events: pd.DataFrame | None, runs: set[str] | None = None) -> p
     frame["t_ns"] = frame["t_ns"].astype(np.int64)
     frame["t_detectable_ns"] = frame["t_detectable_ns"].astype("Int64")
     frame["magnitude"] = frame["magnitude"].astype(np.float64)
-    keep = frame["event"].isin((DEFLATION, FRICTION))
+    keep = frame["event"].isin((DEFLATION, FRICTION, IMBALANCE))
     if runs is not None:
         keep &= frame["run"].isin(runs)
     return frame[keep].sort_values(["run", "t_ns", "wheel"], kind="stable").reset_index(drop=True)
@@ -202,22 +219,32 @@ def _hits(alarms: pd.DataFrame, event: Mapping[str, object], method: str) -> pd.
     return pick.sort_values("detected_ns", kind="stable")
 
 
-def _pairs(events: pd.DataFrame, methods: Mapping[str, Sequence[str]]) -> list[tuple[dict, str]]:
-    """Every (truth event, method) that is scored."""
+def _pairs(
+    events: pd.DataFrame,
+    methods: Mapping[str, Sequence[str]],
+    family_runs: Mapping[str, set[str]] | None = None,
+) -> list[tuple[dict, str]]:
+    """Every (truth event, method) that is scored: a method whose family is in ``family_runs``
+    (family -> the runs it ran on) only on those runs; the wheel-naming methods not on diffusion."""
     out = []
     for event in events.to_dict("records"):
         for method in methods.get(str(event["event"]), ()):
             if event["event"] == DEFLATION and event["wheel"] == "" and method in NAMED_ONLY_METHODS:
                 continue
+            family = METHOD_FAMILY.get(method)
+            if family_runs is not None and family in family_runs and event["run"] not in family_runs[family]:
+                continue
             out.append((event, method))
     return out
 
 
-def _detections(alarms: pd.DataFrame, events: pd.DataFrame) -> list[str]:
+def _detections(
+    alarms: pd.DataFrame, events: pd.DataFrame, family_runs: Mapping[str, set[str]] | None = None
+) -> list[str]:
     """Per alarm: the first truth event it detects (``deflation FL``, ``friction_change vehicle``;
     first or later alarm of that event), "" for a false alarm."""
     found = [""] * len(alarms)
-    for event, method in _pairs(events, _methods(alarms)):
+    for event, method in _pairs(events, _methods(alarms), family_runs):
         name = f"{event['event']} {event['wheel'] or 'vehicle'}"
         for index in _hits(alarms, event, method).index:
             found[index] = found[index] or name
@@ -238,6 +265,9 @@ def _event_row(
         goal = NAMED_GOAL_S if event["wheel"] else DIFFUSION_GOAL_S
         if detectable is not None:
             within = bool(detected is not None and delay <= goal)
+    elif event["event"] == IMBALANCE:
+        delay = np.nan if detected is None else (detected - int(event["t_ns"])) / 1e9
+        within = bool(detected is not None and delay <= IMBALANCE_GOAL_S)
     else:
         delay = np.nan if detected is None else (detected - int(event["t_ns"])) / 1e9
         within = bool(detected is not None and delay <= FRICTION_GOAL_S)
@@ -307,6 +337,7 @@ def score_alarms(
     events: pd.DataFrame,
     driving_hours: Mapping[str, float],
     surface_of_slope: SurfaceOfSlope | None,
+    family_runs: Mapping[str, set[str]] | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Score the alarms of the runs with ground truth against its events.
 
@@ -318,6 +349,8 @@ def score_alarms(
         surface_of_slope: ``(new slip slope, run, wheel) -> surface class`` of a truth friction
             change (``wheel`` "" for a vehicle-wide one), against which a friction alarm's
             ``surface`` is checked; None: ``surface_right`` stays empty.
+        family_runs: family -> the runs it ran on: a method (:data:`METHOD_FAMILY`) is scored only
+            there (a vibration method is not missed on a run without tooth edges); None: everywhere.
 
     Rules: a truth ``deflation`` is detected by a method with a ``deflation`` alarm of the same run
     and wheel (``""``: diffusion) at or after ``t_ns``, the first one counting; ``delay_s`` =
@@ -325,8 +358,9 @@ def score_alarms(
     <= 60 s for a named wheel, <= 1200 s for diffusion (empty without ``t_detectable_ns``). A truth
     ``friction_change`` is detected by an ``rfi`` alarm of the same run and wheel with ``t_ns`` <=
     detected <= ``t_ns`` + 10 s; delay = (detected - ``t_ns``) / 1e9; ``within_goal`` = delay <=
-    :data:`FRICTION_GOAL_S`. An alarm that detects no truth event is a false alarm (per method and
-    kind of event).
+    :data:`FRICTION_GOAL_S`. A truth ``imbalance`` is detected by an ``imbalance`` alarm of the same run
+    and wheel at or after ``t_ns``, its goal :data:`IMBALANCE_GOAL_S`. An alarm that detects no truth
+    event is a false alarm (per method and kind of event).
 
     Returns:
         per_event: one row per (truth event, method), :data:`PER_EVENT_COLUMNS` (``detected_ns``
@@ -340,7 +374,7 @@ def score_alarms(
     methods = _methods(frame)
     rows = []
     matched = np.zeros(len(frame), dtype=bool)
-    for event, method in _pairs(truth, methods):
+    for event, method in _pairs(truth, methods, family_runs):
         hits = _hits(frame, event, method)
         matched[hits.index.to_numpy()] = True
         rows.append(_event_row(event, method, hits, surface_of_slope))
@@ -349,12 +383,23 @@ def score_alarms(
     return per_event, _per_method_frame(per_event, frame[~matched], methods, hours)
 
 
-def alarm_verdicts(alarms: pd.DataFrame, events: pd.DataFrame) -> pd.Series:
+def alarm_verdicts(
+    alarms: pd.DataFrame, events: pd.DataFrame, family_runs: Mapping[str, set[str]] | None = None
+) -> pd.Series:
     """Per alarm (in ``alarms``' order, same runs): ``detects <event> <wheel>`` (``vehicle`` for wheel
     "") for an alarm that detects a truth event (:func:`score_alarms`' rules), ``false alarm`` for the
     others."""
-    found = _detections(_alarm_frame(alarms), _event_frame(events))
+    found = _detections(_alarm_frame(alarms), _event_frame(events), family_runs)
     return pd.Series([f"detects {f}" if f else "false alarm" for f in found], index=alarms.index)
+
+
+def family_runs(families: pd.DataFrame) -> dict[str, set[str]]:
+    """family -> the runs it ran on (on any wheel), from the runs' ``families`` tables (``run``,
+    ``family``, ``status``)."""
+    if families.empty or not {"run", "family", "status"} <= set(families.columns):
+        return {}
+    ran = families[families["status"] == "ran"]
+    return {str(f): set(group["run"].astype(str)) for f, group in ran.groupby("family")}
 
 
 def true_loss(truth: pd.DataFrame, wheel: str) -> np.ndarray | None:
@@ -853,6 +898,7 @@ def campaign_section(
     hours: Mapping[str, float],
     surface_of_slope: SurfaceOfSlope | None,
     run_page: Callable[[str], str],
+    family_runs: Mapping[str, set[str]] | None = None,
 ) -> str:
     """The wheel-speed section of the campaign page (HTML): every run's alarms and, where runs have
     ground truth (``hours``: run -> driving hours of the scored runs), the detection delay of each
@@ -872,8 +918,8 @@ def campaign_section(
     scores: list[str] = []
     if hours:
         scored = frame["run"].isin(set(hours))
-        verdicts = alarm_verdicts(frame[scored], _event_frame(events, set(hours)))
-        per_event, per_method = score_alarms(frame, events, hours, surface_of_slope)
+        verdicts = alarm_verdicts(frame[scored], _event_frame(events, set(hours)), family_runs)
+        per_event, per_method = score_alarms(frame, events, hours, surface_of_slope, family_runs)
         scores.append(
             f"<h3>Per method, over {len(hours)} run{'s' if len(hours) != 1 else ''} with ground truth</h3>"
         )
