@@ -5,6 +5,7 @@ Needs ``<wheel>.tooth_count`` (one sample per tooth edge, option ``teeth``) or `
 Tables: ``vibration_modes`` (the mode frequency over time per method: ``fft``, ``ar2_rls``,
 ``kalman``), ``tooth_offsets`` (per tooth at the end of the run: the relative error of its interval
 ``offset``, the angle error of its edge ``edge_offset_rad`` and the once-per-revolution ratio),
+``speed_spectrum`` (the wheel speed's PSD before and after the tooth calibration),
 ``corner_psd`` (per window: the hub PSD peak, its frequency and its loss against the calibration) and
 ``vibration_alarms`` (``event``: ``deflation`` / ``imbalance``, ``detected_ns``, ``estimate``,
 ``method``: ``fft``, ``ar2_rls``, ``kalman``, ``quarter_car``, ``tooth_pattern``), which the report adds
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyarrow as pa
+from scipy import signal
 
 from features.family import Family, FamilyContext, RoleData, RoleSeries, RolesMissing, to_arrow
 from features.vibration import corner, modes, teeth
@@ -35,6 +37,27 @@ class Alarm:
     time_ns: int
     estimate: float
     method: str
+
+
+def speed_spectra(
+    edges: np.ndarray, count: int, calibration: teeth.ToothCalibration, params: VibrationParams
+) -> dict[str, np.ndarray]:
+    """The Welch PSD ((rad/s)^2/Hz, 4 s segments) of the wheel speed after the calibration time, with the
+    nominal tooth pitch (``raw_psd``: the tooth errors' harmonics) and with the calibrated teeth
+    (``compensated_psd``: the torsional mode stands out), seed 002 figs. 4-5."""
+    fs = params.grid_rate_hz
+    out = {}
+    for name, (middle, omega) in (
+        ("raw_psd", teeth.raw_speed(edges, count)),
+        ("compensated_psd", teeth.compensated_speed(edges, count, calibration)),
+    ):
+        grid_t, speed = teeth.uniform_speed(middle, omega, fs)
+        late = speed[grid_t >= grid_t[0] + params.calibration_s * 1e9]
+        if len(late) < 8 * fs:
+            late = speed
+        f, pxx = signal.welch(late - np.mean(late), fs=fs, nperseg=int(4 * fs), detrend="linear")
+        out["freq_hz"], out[name] = f, pxx
+    return out
 
 
 def _tracks(
@@ -158,6 +181,7 @@ def compute(data: RoleData, wheel: str, context: FamilyContext) -> dict[str, pa.
         "offset": np.zeros(0),
         "first_harmonic_ratio": np.zeros(0),
     }
+    spectra = {"freq_hz": np.zeros(0), "raw_psd": np.zeros(0), "compensated_psd": np.zeros(0)}
     tooth = series.get(f"{wheel}.tooth_count")
     if tooth is not None:
         tracks, calibration = _tracks(tooth, params)
@@ -172,6 +196,8 @@ def compute(data: RoleData, wheel: str, context: FamilyContext) -> dict[str, pa.
             rows["freq_hz"].append(shown.freq_hz)
             rows["power_db"].append(shown.power)
         alarms += _imbalance(calibration, params)
+        edges = np.asarray(tooth.time_ns, dtype=np.int64)
+        spectra = speed_spectra(edges, int(tooth.options["teeth"]), calibration, params)
         final = calibration.final
         offsets = {
             "tooth": np.arange(len(final), dtype=np.int64),
@@ -211,6 +237,10 @@ def compute(data: RoleData, wheel: str, context: FamilyContext) -> dict[str, pa.
     tables["tooth_offsets"] = to_arrow(
         offsets, {"tooth": "1", "offset": "1", "edge_offset_rad": "rad", "first_harmonic_ratio": "1"}
     )
+    psd_unit = "(rad/s)^2/Hz"
+    tables["speed_spectrum"] = to_arrow(
+        spectra, {"freq_hz": "Hz", "raw_psd": psd_unit, "compensated_psd": psd_unit}
+    )
     tables["corner_psd"] = to_arrow(
         psd, {"time_ns": "ns", "peak_hz": "Hz", "peak": "(m/s^2)^2/Hz", "peak_loss": "1"}
     )
@@ -242,7 +272,7 @@ FAMILY = Family(
     name="vibration",
     scope="wheel",
     needs=(("{wheel}.tooth_count", "{wheel}.acc_hub"),),
-    tables=("vibration_modes", "tooth_offsets", "corner_psd", "vibration_alarms"),
+    tables=("vibration_modes", "tooth_offsets", "speed_spectrum", "corner_psd", "vibration_alarms"),
     compute=compute,
     summary=summary,
     description="ABS tooth edges and hub accelerations: torsional mode, tooth calibration, imbalance, "

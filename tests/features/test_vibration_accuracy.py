@@ -122,3 +122,18 @@ def test_no_vibration_alarm_without_a_truth_event(campaign):
         ]
         assert len(match), (alarm.run, alarm.wheel, alarm.event, alarm.method)
     assert not alarms.run.isin(["vib_nominal_100kmh", "vib_speed_sweep"]).any()
+
+
+def test_the_mode_stands_out_only_after_the_tooth_calibration(campaign):
+    logdir, out = campaign
+    spectra = _table(out, "speed_spectrum")
+    run = "vib_nominal_100kmh"
+    truth = _truth(logdir, run, "signals")
+    for wheel, group in spectra[spectra.run == run].groupby("wheel"):
+        mode = float(truth[f"{wheel}_torsional_mode_hz"].median())
+        band = group[(group.freq_hz > 25.0) & (group.freq_hz < 60.0)]
+        after = band.loc[band.compensated_psd.idxmax(), "freq_hz"]
+        assert abs(after - mode) < 1.5, wheel  # the compensated spectrum peaks at the mode
+        before_peak = band.raw_psd.max()
+        at_mode = band.loc[(band.freq_hz - mode).abs().idxmin(), "raw_psd"]
+        assert before_peak > 4.0 * at_mode, wheel  # before: a tooth harmonic towers over it
