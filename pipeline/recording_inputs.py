@@ -16,6 +16,7 @@ from pipeline.roles_io import RolesMissing, WheelSignals, instrumented_wheels, l
 from reports.inputs import ReportInputs
 from reports.recording import (
     VEHICLE_ROLES,
+    VibrationData,
     WheelData,
     WheelSpeedData,
     inputs_digest,
@@ -87,12 +88,25 @@ def wheel_speed_data(inputs: ReportInputs, run: str) -> WheelSpeedData | None:
     return WheelSpeedData(steps, inputs.run_rows("tpms_alarms", run), truth if not truth.empty else None)
 
 
+def vibration_data(inputs: ReportInputs, run: str) -> VibrationData | None:
+    """The run's vibration family for the recording (its modes, PSD windows, alarms and truth signals
+    from ``inputs``), or None when the run has neither a vibration_modes nor a corner_psd table."""
+    modes, psd = inputs.run_rows("vibration_modes", run), inputs.run_rows("corner_psd", run)
+    if modes.empty and psd.empty:
+        return None
+    truth = inputs.run_rows("vibration_truth", run)
+    return VibrationData(
+        modes, psd, inputs.run_rows("vibration_alarms", run), truth if not truth.empty else None
+    )
+
+
 def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any]:
     """Keyword arguments of :func:`reports.recording.write_recording` for ``run``: its wheels,
     vehicle roles, features, modes, truth, the level-of-detail options, every ingested stream
     (:class:`pipeline.overview_inputs.IngestedStreams`), the wheel-speed family
-    (:func:`wheel_speed_data`) and the ``recording_id``: a UUID made from the run, the sha256 of each
-    of its ingested files, its feature, mode, truth and wheel-speed tables and the options
+    (:func:`wheel_speed_data`), the vibration family (:func:`vibration_data`) and the
+    ``recording_id``: a UUID made from the run, the sha256 of each of its ingested files, its
+    feature, mode, truth, wheel-speed and vibration tables and the options
     (:func:`reports.recording.recording_uuid`), so a rewrite from the same inputs keeps the id."""
     folder = out / "ingested" / f"run={run}"
     revs = inputs.revolutions
@@ -117,7 +131,9 @@ def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any
         windows += maneuver_windows(vehicle, t0)
     truth = truth_frame(revs)
     wheel_speed = wheel_speed_data(inputs, run)
+    vibration = vibration_data(inputs, run)
     extra = wheel_speed.frames() if wheel_speed is not None else []
+    extra += vibration.frames() if vibration is not None else []
     tables = inputs_digest({}, {}, revs, modes, truth, windows, options.get("decimate_to_hz", 0.0), extra)
     return {
         "recording_id": recording_uuid(
@@ -131,5 +147,6 @@ def recording_inputs(out: Path, inputs: ReportInputs, run: str) -> dict[str, Any
         "full_rate_windows_s": windows,
         "streams": IngestedStreams(folder),
         "wheel_speed": wheel_speed,
+        "vibration": vibration,
         **options,
     }

@@ -51,6 +51,8 @@ ALARM_TABLES = (ALARMS_TABLE, "vibration_alarms")  # the families' alarms, gathe
 HOURS_COLUMNS = ("time_ns", "speed_m_s")  # what the campaign page needs of the wheel_speed table
 TRUTH_SIGNAL = re.compile(r"^(FL|FR|RL|RR)_(pressure_kpa|slip_slope|radius_m)$")
 TRUTH_STEP_S = 0.1  # the truth signals (100 Hz) are thinned to this step for the pages, s
+VIBRATION_TABLES = ("vibration_modes", "tooth_offsets", "corner_psd", "vibration_alarms")
+VIBRATION_TRUTH = re.compile(r"^(FL|FR|RL|RR)_(torsional_mode_hz|unsprung_resonance_hz)$")
 
 
 def _table(
@@ -262,13 +264,65 @@ def _wheel_speed_inputs(
     return fields
 
 
+def _vibration_shift(out: Path, logdir: Path, run: str) -> int:
+    """:func:`truth_time_shift_ns` of the run's first vibration_modes file (0 without one)."""
+    files = sorted((out / "features" / "vibration_modes" / f"run={run}").glob("wheel=*/part-0.parquet"))
+    if not files or not (logdir / run / "truth" / "signals.parquet").is_file():
+        return 0
+    return truth_time_shift_ns(pq.ParquetFile(files[0]), logdir, run)
+
+
+def _vibration_truth(folder: Path, run: str, shift_ns: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The run's true torsional modes and unsprung resonances (Hz) every ``TRUTH_STEP_S`` with
+    ``run`` and ``time_ns`` on the features' clock, and its true tooth errors (rad) with ``run``."""
+    path = folder / "signals.parquet"
+    columns = [n for n in pq.read_schema(path).names if VIBRATION_TRUTH.match(n)] if path.is_file() else []
+    signals = pd.DataFrame()
+    if columns:
+        signals = pq.read_table(path, columns=["time_ns", *columns]).to_pandas()
+        if len(signals) > 1:
+            step_s = float(np.median(np.diff(signals["time_ns"].to_numpy(dtype=np.int64)[:1000]))) / 1e9
+            signals = signals.iloc[:: max(1, round(TRUTH_STEP_S / step_s))].reset_index(drop=True)
+        signals["time_ns"] = signals["time_ns"] - shift_ns
+        signals.insert(0, "run", run)
+    teeth_path = folder / "teeth.parquet"
+    teeth = pq.read_table(teeth_path).to_pandas() if teeth_path.is_file() else pd.DataFrame()
+    if not teeth.empty:
+        teeth.insert(0, "run", run)
+        teeth["wheel"] = teeth["wheel"].astype(str)
+    return signals, teeth
+
+
+def _vibration_inputs(out: Path, runs: Sequence[str] | None, detail: bool) -> dict[str, object]:
+    """The vibration fields of :class:`ReportInputs` (run pages and recordings only: ``detail``), with
+    the truth of the runs that have one."""
+    if not detail:
+        return {}
+    tables = {name: _table(out, name, runs) for name in VIBRATION_TABLES}
+    modes = tables["vibration_modes"]
+    fields: dict[str, object] = dict(tables)
+    logdir = _logdir(out)
+    signals, teeth = [], []
+    for run in sorted(set(modes["run"])) if not modes.empty else []:
+        folder = _truth_folder(logdir, run)
+        if folder is None or logdir is None:
+            continue
+        run_signals, run_teeth = _vibration_truth(folder, run, _vibration_shift(out, logdir, run))
+        signals.append(run_signals)
+        teeth.append(run_teeth)
+    fields["vibration_truth"] = pd.concat(signals, ignore_index=True) if signals else pd.DataFrame()
+    fields["tooth_truth"] = pd.concat(teeth, ignore_index=True) if teeth else pd.DataFrame()
+    return fields
+
+
 def load_report_inputs(out: Path, runs: Sequence[str] | None = None, detail: bool = True) -> ReportInputs:
     """The features of ``out`` joined with their targets, plus the run conditions and the feature
     families of each run (``OUT/features/families/``; empty tables where the features stage wrote none).
 
     ``runs``: only these runs' features (a run's page and recording need nothing else); the
     conditions of every configured run are kept. ``detail`` False: the wheel_speed table with
-    :data:`HOURS_COLUMNS` alone and no truth signals (what the campaign page needs).
+    :data:`HOURS_COLUMNS` alone, no truth signals and no vibration tables (what the campaign page
+    needs).
     """
     config = load_config(out / "campaign.toml", required=False)
     revs = _table(out, "revolutions", runs)
@@ -304,4 +358,5 @@ def load_report_inputs(out: Path, runs: Sequence[str] | None = None, detail: boo
         reference,
         _table(out, "families", runs),
         **_wheel_speed_inputs(out, config, runs, detail),
+        **_vibration_inputs(out, runs, detail),
     )

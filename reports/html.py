@@ -7,7 +7,8 @@ JavaScript, so they open from disk anywhere.
 
 Every run page opens with the run's overview (:mod:`reports.overview`, from its ingested streams
 alone, when the pipeline passes one), then the tire sections where the run has tire features and
-the wheel-speed section (:mod:`reports.tpms`) where it has a wheel_speed table. The campaign page
+the wheel-speed section (:mod:`reports.tpms`) where it has a wheel_speed table, and the wheel
+vibration section (:mod:`reports.vibration`) after it where it has vibration tables. The campaign page
 lists every ingested run on one line and, without tire features, says which feature family ran
 where instead of drawing empty plots; with wheel-speed runs it ends with their alarms and, where
 there is ground truth, the detection delays and false alarms per hour.
@@ -32,7 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from reports import overview, plots, tpms
+from reports import overview, plots, tpms, vibration
 from reports import regressions as fits
 from reports.markup import esc as _esc
 from reports.markup import figure as _figure
@@ -799,6 +800,21 @@ def _wheel_speed_section(inputs: ReportInputs, run: str) -> str:
     )
 
 
+def _vibration_section(inputs: ReportInputs, run: str) -> str:
+    """The run's vibration section (:func:`reports.vibration.run_section`), "" without vibration
+    tables."""
+    names = ("vibration_modes", "tooth_offsets", "corner_psd")
+    if not any(vibration.has_rows(getattr(inputs, name), run) for name in names):
+        return ""
+    truth, teeth = inputs.run_rows("vibration_truth", run), inputs.run_rows("tooth_truth", run)
+    return vibration.run_section(
+        run,
+        *(inputs.run_rows(name, run) for name in (*names, "vibration_alarms")),
+        truth if not truth.empty else None,
+        teeth if not teeth.empty else None,
+    )
+
+
 def _has_tire_features(inputs: ReportInputs, run: str) -> bool:
     """Whether any feature table (revolutions, quality, modes) has rows of ``run``."""
     frames = (inputs.revolutions, inputs.quality, inputs.modes)
@@ -826,7 +842,7 @@ def _run_page(
     if not row.empty:
         pairs = pd.DataFrame({"quantity": row.columns, "value": [format_value(v) for v in row.iloc[0]]})
         body.append(frame_to_html(pairs, "conditions"))
-    wheel_speed = _wheel_speed_section(inputs, run)
+    wheel_speed = _wheel_speed_section(inputs, run) + _vibration_section(inputs, run)
     if run_overview is not None and not _has_tire_features(inputs, run):
         body.append(wheel_speed)
         return _page(f"Run {run}", "\n".join(body))
@@ -919,7 +935,8 @@ def render_run_page(
     run alone. With ``run_overview`` (:class:`reports.inputs.RunOverview`) the page opens with the
     run's overview (which then holds the clock offsets), and the tire sections follow only where the
     run has tire features; the wheel-speed section (:func:`reports.tpms.run_section`) comes last
-    where the run has a wheel_speed table.
+    where the run has a wheel_speed table, followed by the vibration section
+    (:func:`reports.vibration.run_section`) where it has vibration tables.
     """
     regressions = regressions if regressions is not None else pd.DataFrame(columns=list(REGRESSION_COLUMNS))
     resolve = points or (lambda row: regression_points(inputs, row))

@@ -31,7 +31,17 @@ class ReportInputs:
     ``<W>_pressure_kpa``, ``<W>_slip_slope``, ``<W>_radius_m``; run pages only); ``driving_hours``
     run -> hours of driving of each run with ground truth (the runs whose alarms are scored);
     ``surface_of_slope`` ``(slip slope, run, wheel) -> surface class`` of a truth friction change
-    (None: not checked)."""
+    (None: not checked).
+
+    The vibration family (:mod:`reports.vibration`; empty frames where no run has it, and on the
+    campaign page): ``vibration_modes`` (``run``, ``wheel``, ``time_ns``, ``method``, ``freq_hz`` in
+    Hz, ``power_db``), ``tooth_offsets`` (``run``, ``wheel``, ``tooth``, ``offset``, ``edge_offset_rad``
+    in rad, ``first_harmonic_ratio``), ``corner_psd`` (``run``, ``wheel``, ``time_ns``, ``peak_hz``,
+    ``peak``, ``peak_loss`` as a fraction), ``vibration_alarms`` (``run``, ``wheel``, ``event``,
+    ``detected_ns``, ``estimate``, ``method``, ``surface``); with ground truth ``vibration_truth``
+    (``run``, ``time_ns`` on the features' clock, ``<W>_torsional_mode_hz``,
+    ``<W>_unsprung_resonance_hz`` in Hz) and ``tooth_truth`` (``run``, ``wheel``, ``tooth``,
+    ``error_rad`` in rad)."""
 
     revolutions: pd.DataFrame
     modes: pd.DataFrame
@@ -46,6 +56,12 @@ class ReportInputs:
     tpms_truth: pd.DataFrame = field(default_factory=pd.DataFrame)
     driving_hours: dict[str, float] = field(default_factory=dict)
     surface_of_slope: Callable[[float, str, str], str] | None = None
+    vibration_modes: pd.DataFrame = field(default_factory=pd.DataFrame)
+    tooth_offsets: pd.DataFrame = field(default_factory=pd.DataFrame)
+    corner_psd: pd.DataFrame = field(default_factory=pd.DataFrame)
+    vibration_alarms: pd.DataFrame = field(default_factory=pd.DataFrame)
+    vibration_truth: pd.DataFrame = field(default_factory=pd.DataFrame)
+    tooth_truth: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     def run_rows(self, name: str, run: str) -> pd.DataFrame:
         """The rows of ``run`` in the frame field ``name`` (e.g. ``tpms_alarms``), without ``run``."""

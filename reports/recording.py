@@ -42,12 +42,17 @@ Entities (application id ``tirepipe``; ``<wheel>`` is FL, FR, RL or RR):
   relative radius differences (``delta_13``, ``delta_24``, ``delta_12``, ``delta_34``, ``delta_r``);
   ``alarms`` one ``TextLog`` line per alarm at its detection time; where the run has ground truth,
   ``truth/loss/<wheel>`` (1 - p / p_start) and ``truth/slip_slope/<wheel>``.
+- ``/vibration/...`` (a run with the vibration family): ``<wheel>/mode/<method>`` the torsional mode
+  (Hz) by ``fft``, ``ar2_rls`` and ``kalman``; ``<wheel>/psd_peak_loss`` the loss of the corner's hub
+  PSD peak (fraction); ``<wheel>/truth/mode`` the true torsional mode (Hz) where the run has ground
+  truth; ``alarms`` one ``TextLog`` line per vibration alarm at its detection time.
 
 The blueprint has a ``tires`` tab (the wheels, as below), a ``wheel speeds`` tab where the run has
 the wheel-speed family (loss, indicators, slip slope, radius differences, the alarm log and the
-vehicle column) and an ``overview`` tab: a time-series view per stream (up to ``MAX_STREAM_VIEWS``;
-the rest are in the viewer's streams tree), so a run with no tire wheel (CAN only, ROS only) opens
-on its signals (or its wheel speeds).
+vehicle column), a ``vibration`` tab where it has the vibration family (the mode per wheel, the PSD peak
+loss, the alarm log) and an ``overview`` tab: a time-series view per stream (up to ``MAX_STREAM_VIEWS``;
+the rest are in the viewer's streams tree), so a run with no tire wheel (CAN only, ROS only) opens on its
+signals (or its wheel speeds).
 
 Level of detail: the viewer keeps a recording in RAM, so full-rate raw data is logged only for
 the first ``max_full_rate_s`` seconds of the run plus the ``full_rate_windows_s`` (seconds since
@@ -190,6 +195,34 @@ class WheelSpeedData:
     def frames(self) -> list[pd.DataFrame]:
         """The tables, for :func:`inputs_digest`."""
         return [self.steps, self.alarms, self.truth if self.truth is not None else pd.DataFrame()]
+
+
+@dataclass(frozen=True)
+class VibrationData:
+    """The vibration family of one run: ``modes`` its ``features/vibration_modes`` rows (``wheel``,
+    ``time_ns`` on the run clock, ``method``, ``freq_hz`` in Hz), ``psd`` its ``features/corner_psd``
+    rows (``wheel``, ``time_ns``, ``peak_loss``: fraction), ``alarms`` its ``features/vibration_alarms``
+    rows (``wheel``, ``event``, ``detected_ns``, ``estimate``, ``method``, ``surface``) and ``truth`` its
+    truth signals on the same clock (``time_ns``, ``<W>_torsional_mode_hz`` in Hz) or None."""
+
+    modes: pd.DataFrame
+    psd: pd.DataFrame
+    alarms: pd.DataFrame
+    truth: pd.DataFrame | None = None
+
+    def frames(self) -> list[pd.DataFrame]:
+        """The tables, for :func:`inputs_digest`."""
+        return [self.modes, self.psd, self.alarms, self.truth if self.truth is not None else pd.DataFrame()]
+
+    def wheels(self) -> list[str]:
+        """The wheels with a mode or a PSD row, in :data:`WHEELS` order."""
+        found = {str(w) for f in (self.modes, self.psd) if "wheel" in f for w in f["wheel"]}
+        return [w for w in WHEELS if w in found] + sorted(found - set(WHEELS))
+
+    def times_ns(self) -> np.ndarray:
+        """Every time of the modes and PSD windows (ns, run clock)."""
+        parts = [f["time_ns"].to_numpy(np.int64) for f in (self.modes, self.psd) if "time_ns" in f]
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
 
 
 @dataclass
@@ -581,12 +614,11 @@ def _alarm_text(alarm: Mapping[str, Any]) -> str:
     return f"{text}, surface {surface}" if isinstance(surface, str) and surface else text
 
 
-def _write_alarms(w: _Writer, alarms: pd.DataFrame) -> None:
+def _write_alarms(w: _Writer, alarms: pd.DataFrame, path: str = "/wheel_speed/alarms") -> None:
     if alarms.empty:
         return
     alarms = alarms.sort_values("detected_ns", kind="stable")
     rows = alarms.to_dict("records")
-    path = "/wheel_speed/alarms"
     w.rec.send_columns(
         path,
         indexes=[_time(w.rel(alarms["detected_ns"].to_numpy(np.int64)))],
@@ -629,6 +661,33 @@ def _write_wheel_speed(w: _Writer, data: WheelSpeedData) -> None:
     _write_alarms(w, data.alarms)
     if data.truth is not None and not data.truth.empty:
         _write_wheel_speed_truth(w, data.truth)
+
+
+def _by_wheel(frame: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
+    """``frame``'s rows per wheel, sorted by time (none for an empty frame)."""
+    if frame.empty or "wheel" not in frame:
+        return []
+    frame = frame.sort_values("time_ns", kind="stable")
+    return [(str(wheel), rows) for wheel, rows in frame.groupby(frame["wheel"].astype(str), sort=True)]
+
+
+def _write_vibration(w: _Writer, data: VibrationData) -> None:
+    """The ``/vibration/`` entities of a run (see the module docstring)."""
+    for wheel, rows in _by_wheel(data.modes):
+        for method, series in rows.groupby("method", sort=True):
+            path = f"/vibration/{wheel}/mode/{entity_part(str(method))}"
+            w.style(path, rr.SeriesLines(names=f"{wheel} {method}"))
+            w.finite(path, series["time_ns"].to_numpy(np.int64), series["freq_hz"].to_numpy(np.float64))
+        column = f"{wheel}_torsional_mode_hz"
+        if data.truth is not None and column in data.truth:
+            truth = data.truth.sort_values("time_ns", kind="stable")
+            w.style(f"/vibration/{wheel}/truth/mode", rr.SeriesLines(names=f"{wheel} true mode"))
+            w.finite(f"/vibration/{wheel}/truth/mode", truth["time_ns"].to_numpy(np.int64), truth[column])
+    for wheel, rows in _by_wheel(data.psd):
+        path = f"/vibration/{wheel}/psd_peak_loss"
+        w.style(path, rr.SeriesLines(names=f"{wheel} PSD peak loss"))
+        w.finite(path, rows["time_ns"].to_numpy(np.int64), rows["peak_loss"].to_numpy(np.float64))
+    _write_alarms(w, data.alarms, "/vibration/alarms")
 
 
 def entity_part(name: str) -> str:
@@ -723,6 +782,7 @@ def write_recording(
     streams: StreamSource | None = None,
     recording_id: str | None = None,
     wheel_speed: WheelSpeedData | None = None,
+    vibration: VibrationData | None = None,
 ) -> RecordingSummary:
     """Write the Rerun recording of one run to ``path`` (with its blueprint) and summarise it.
 
@@ -745,6 +805,8 @@ def write_recording(
             one id and reopening a rewritten run replaces it in the viewer.
         wheel_speed: the run's wheel-speed family (:class:`WheelSpeedData`), logged under
             ``/wheel_speed/`` with its own blueprint tab; None: the run has none.
+        vibration: the run's vibration family (:class:`VibrationData`), logged under
+            ``/vibration/`` with its own blueprint tab; None: the run has none.
 
     The run start is the earliest sample of the wheels, the vehicle signals, the streams and the
     wheel-speed steps.
@@ -762,6 +824,10 @@ def write_recording(
     if wheel_speed is not None and len(wheel_speed.steps):
         firsts.append(int(wheel_speed.steps["time_ns"].min()))
         lasts.append(int(wheel_speed.steps["time_ns"].max()))
+    vibration_times = vibration.times_ns() if vibration is not None else np.zeros(0, dtype=np.int64)
+    if len(vibration_times):
+        firsts.append(int(vibration_times.min()))
+        lasts.append(int(vibration_times.max()))
     t0 = min(firsts) if firsts else 0
     duration_s = (max(lasts) - t0) / 1e9 if lasts else 0.0
     windows = _merge([(0.0, float(max_full_rate_s)), *(full_rate_windows_s or [])])
@@ -777,9 +843,11 @@ def write_recording(
         stream_paths,
         wheel_speed=wheel_speed is not None,
         wheel_speed_truth=wheel_speed is not None and wheel_speed.truth is not None,
+        vibration_wheels=vibration.wheels() if vibration is not None else None,
     )
     if recording_id is None:
         extra = wheel_speed.frames() if wheel_speed is not None else []
+        extra += vibration.frames() if vibration is not None else []
         recording_id = recording_uuid(
             run_id, [inputs_digest(wheels, vehicle, features, modes, truth, windows, decimate_to_hz, extra)]
         )
@@ -820,6 +888,8 @@ def write_recording(
             w.scalars(f"/vehicle/{name}", t_rel[keep], x[keep])
         if wheel_speed is not None:
             _write_wheel_speed(w, wheel_speed)
+        if vibration is not None:
+            _write_vibration(w, vibration)
         if streams is not None:
             _write_streams(w, streams, entities, windows, decimate_to_hz, max_full_rate_s)
     size = path.stat().st_size
@@ -910,15 +980,18 @@ def recording_blueprint(
     streams: Sequence[str] = (),
     wheel_speed: bool = False,
     wheel_speed_truth: bool = False,
+    vibration_wheels: Sequence[str] | None = None,
 ) -> rrb.Blueprint:
     """The default layout. A ``tires`` tab: per wheel (a column each) the three axes with their
     envelope and the edge markers, below them tabs with the features (and truth), the encoder /
     angular speed, the modes; the vehicle signals in a column on the side. With ``wheel_speed`` a
     ``wheel speeds`` tab (:func:`_wheel_speed_tab`; ``wheel_speed_truth``: the true loss and slip
-    slope beside the estimates). An ``overview`` tab (``streams``: the ``/streams/<stream>`` entity
-    paths): one time-series view per stream, up to ``MAX_STREAM_VIEWS`` (the others are in the
-    viewer's streams tree), with the vehicle column when the run has no tire wheel. The first tab is
-    open: ``tires`` where there is a tire wheel, else ``wheel speeds`` where there are those.
+    slope beside the estimates). With ``vibration_wheels`` (the wheels of the vibration family; None:
+    none) a ``vibration`` tab (:func:`_vibration_tab`). An ``overview`` tab (``streams``: the
+    ``/streams/<stream>`` entity paths): one time-series view per stream, up to ``MAX_STREAM_VIEWS``
+    (the others are in the viewer's streams tree), with the vehicle column when the run has no tire
+    wheel. The first tab is open: ``tires`` where there is a tire wheel, else ``wheel speeds`` where
+    there are those.
     ``recording_blueprint(...).save(APPLICATION_ID, path)`` writes it as an ``.rbl``;
     :func:`write_recording` sends it inside the recording."""
     columns: list[rrb.Container] = []
@@ -985,11 +1058,13 @@ def recording_blueprint(
         columns.append(rrb.Vertical(*side, name="vehicle"))
     shares = [3.0] * len(wheels) + ([1.5] if side else [])
     tires = rrb.Horizontal(*columns, column_shares=shares, name="tires")
-    if not streams and not wheel_speed:
+    if not streams and not wheel_speed and vibration_wheels is None:
         return rrb.Blueprint(tires, collapse_panels=False, auto_views=False)
     tabs: list[rrb.Container] = [tires] if wheels else []
     if wheel_speed:
         tabs.append(_wheel_speed_tab(wheel_speed_truth, _vehicle_views(vehicle, whole_run=True)))
+    if vibration_wheels is not None:
+        tabs.append(_vibration_tab(vibration_wheels))
     if streams:
         tabs.append(_overview_tab(streams, [] if wheels else side))
     return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), collapse_panels=False, auto_views=False)
@@ -1036,6 +1111,29 @@ def _wheel_speed_tab(truth: bool, side: Sequence[rrb.View]) -> rrb.Container:
     main = rrb.Vertical(grid, alarms, row_shares=[4.0, 1.0], name="wheel speed estimates")
     vehicle = rrb.Vertical(*side, name="vehicle")
     return rrb.Horizontal(main, vehicle, column_shares=[3.0, 1.0], name="wheel speeds")
+
+
+def _vibration_tab(wheels: Sequence[str]) -> rrb.Container:
+    """The ``vibration`` tab: the torsional mode of each of ``wheels`` (its methods and the true mode),
+    their PSD peak losses, each over the whole run, and the alarm log below."""
+    modes = [
+        rrb.TimeSeriesView(
+            name=f"{wheel} torsional mode",
+            origin="/",
+            contents=[f"/vibration/{wheel}/mode/**", f"/vibration/{wheel}/truth/**"],
+            **_whole_run(),
+        )
+        for wheel in wheels
+    ]
+    psd = rrb.TimeSeriesView(
+        name="PSD peak loss",
+        origin="/",
+        contents=[f"/vibration/{wheel}/psd_peak_loss" for wheel in wheels],
+        **_whole_run(),
+    )
+    grid = rrb.Grid(*modes, psd, grid_columns=2, name="vibration estimates")
+    alarms = rrb.TextLogView(name="vibration alarms", origin="/vibration/alarms")
+    return rrb.Vertical(grid, alarms, row_shares=[4.0, 1.0], name="vibration")
 
 
 def _overview_tab(streams: Sequence[str], side: Sequence[rrb.View]) -> rrb.Container:
