@@ -11,6 +11,7 @@ its vibration runs list those roles as well.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from datasets.campaigns import Campaign, RunSpec
 from datasets.model import WHEELS, SimulatedRun
@@ -162,7 +163,12 @@ def run_entry(spec: RunSpec, run: SimulatedRun) -> dict[str, object]:
     return entry
 
 
-def road_run_entry(spec: RoadRunSpec, run: SimulatedRun, campaign: Campaign) -> dict[str, object]:
+def road_run_entry(
+    spec: RoadRunSpec | VibrationRunSpec,
+    run: SimulatedRun,
+    campaign: Campaign,
+    extra_roles: Sequence[str] = (),
+) -> dict[str, object]:
     """The ``[[runs]]`` entry of a road run: its mean speed, starting pressures and roles."""
     roles = (
         [*ROAD_RUN_ROLES, "vehicle.steer_angle"] if campaign.channel_map == "road" else list(ROAD_RUN_ROLES)
@@ -175,26 +181,17 @@ def road_run_entry(spec: RoadRunSpec, run: SimulatedRun, campaign: Campaign) -> 
         "duration_s": spec.duration_s,
         "formats": [run.formats.can, run.formats.nav],
         "description": spec.description,
-        "roles": roles,
+        "roles": [*roles, *extra_roles],
     }
 
 
 def vibration_run_entry(spec: VibrationRunSpec, run: SimulatedRun, campaign: Campaign) -> dict[str, object]:
-    """The ``[[runs]]`` entry of a vibration run: a road run's, with the road class and the logger's roles."""
-    roles = (
-        [*ROAD_RUN_ROLES, "vehicle.steer_angle"] if campaign.channel_map == "road" else list(ROAD_RUN_ROLES)
-    )
-    return {
-        "id": spec.run_id,
-        "maneuver": spec.maneuver,
-        "pressure_kpa": _pressure_entry(spec),
-        "speed_m_s": run.conditions["speed_m_s"],
-        "duration_s": spec.duration_s,
-        "road_class": spec.road_class,
-        "formats": [run.formats.daq, run.formats.can, run.formats.nav],
-        "description": spec.description,
-        "roles": [*roles, *VIBRATION_RUN_ROLES],
-    }
+    """The ``[[runs]]`` entry of a vibration run: a road run's, with the road class, the logger's file
+    and roles."""
+    entry = road_run_entry(spec, run, campaign, VIBRATION_RUN_ROLES)
+    entry["road_class"] = spec.road_class
+    entry["formats"] = [run.formats.daq, run.formats.can, run.formats.nav]
+    return entry
 
 
 def _vehicle_section(campaign: Campaign) -> dict[str, object]:

@@ -35,6 +35,7 @@ import pandas as pd
 
 from reports import overview, plots, tpms, vibration
 from reports import regressions as fits
+from reports.inputs import has_rows
 from reports.markup import esc as _esc
 from reports.markup import figure as _figure
 from reports.markup import format_value, frame_to_html
@@ -785,7 +786,7 @@ def _quality_section(
 def _wheel_speed_section(inputs: ReportInputs, run: str) -> str:
     """The run's wheel-speed section (:func:`reports.tpms.run_section`), "" without a wheel_speed
     table; scored where the run has ground truth."""
-    if not tpms.has_steps(inputs.wheel_speed, run):
+    if not has_rows(inputs.wheel_speed, run):
         return ""
     truth = inputs.run_rows("tpms_truth", run)
     scored = run in inputs.driving_hours
@@ -804,7 +805,7 @@ def _vibration_section(inputs: ReportInputs, run: str) -> str:
     """The run's vibration section (:func:`reports.vibration.run_section`), "" without vibration
     tables."""
     names = ("vibration_modes", "tooth_offsets", "corner_psd")
-    if not any(vibration.has_rows(getattr(inputs, name), run) for name in names):
+    if not any(has_rows(getattr(inputs, name), run) for name in names):
         return ""
     truth, teeth = inputs.run_rows("vibration_truth", run), inputs.run_rows("tooth_truth", run)
     return vibration.run_section(

@@ -191,3 +191,13 @@ class StreamSource(Protocol):
     def span_ns(self) -> tuple[int, int] | None: ...
 
     def series(self) -> Iterator[ChannelSeries]: ...
+
+
+def has_rows(frame: pd.DataFrame | None, run: str) -> bool:
+    """Whether ``frame`` (with a ``run`` column) has rows of ``run``."""
+    return (
+        frame is not None
+        and not frame.empty
+        and "run" in frame
+        and bool((frame["run"].astype(str) == run).any())
+    )

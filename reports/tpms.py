@@ -41,7 +41,6 @@ __all__ = [
     "alarm_verdicts",
     "campaign_section",
     "driving_hours",
-    "has_steps",
     "run_section",
     "score_alarms",
     "true_loss",
@@ -696,16 +695,6 @@ def _delta_figure(steps: pd.DataFrame, clock: _Clock) -> str:
 
 
 # ---------------------------------------------------------------- tables and sections
-
-
-def has_steps(steps: pd.DataFrame | None, run: str) -> bool:
-    """Whether ``steps`` (with a ``run`` column) has rows of ``run``."""
-    return (
-        steps is not None
-        and not steps.empty
-        and "run" in steps
-        and bool((steps["run"].astype(str) == run).any())
-    )
 
 
 def _alarm_table(

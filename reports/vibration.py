@@ -76,16 +76,6 @@ class _Clock:
         return f"time from the run's first vibration estimate, {self.unit}"
 
 
-def has_rows(frame: pd.DataFrame | None, run: str) -> bool:
-    """Whether ``frame`` (with a ``run`` column) has rows of ``run``."""
-    return (
-        frame is not None
-        and not frame.empty
-        and "run" in frame
-        and bool((frame["run"].astype(str) == run).any())
-    )
-
-
 def _wheels(*frames: pd.DataFrame) -> list[str]:
     found = {str(w) for f in frames if not f.empty and "wheel" in f for w in f["wheel"]}
     return [w for w in WHEELS if w in found] + sorted(found - set(WHEELS))

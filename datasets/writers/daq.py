@@ -7,6 +7,7 @@ integer counts for counter channels), sampled at ``sample_rate_hz`` from ``start
 from __future__ import annotations
 
 import csv
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -138,6 +139,20 @@ def _mdf_header(mdf: MDF, start_time_ns: int, subject: str) -> None:
     mdf.file_history.append(_mdf_file_history(start_time_ns))
 
 
+def _signals(channels: Sequence[DaqChannel], timestamps: np.ndarray, path: Path) -> list[Signal]:
+    """The asammdf signals of DAQ ``channels`` on the master ``timestamps`` (s since the header start)."""
+    return [
+        Signal(
+            samples=_channel_values(ch, path),
+            timestamps=timestamps,
+            name=ch.name,
+            unit=ch.unit,
+            comment=ch.description,
+        )
+        for ch in channels
+    ]
+
+
 def write_mdf4_groups(run: SimulatedRun, path: Path) -> Path:
     """Write a :class:`~datasets.model.GroupedDaq` as MDF 4.10: one channel group per group, each with
     its own master channel (seconds since the header start time, float64; irregular for edge groups)."""
@@ -149,17 +164,7 @@ def write_mdf4_groups(run: SimulatedRun, path: Path) -> Path:
             for group in daq.groups:
                 if any(len(ch.values) != len(group.time_s) for ch in group.channels):
                     raise WriterError(path, f"group {group.name!r}: channels and times differ in length")
-                timestamps = np.asarray(group.time_s, dtype=np.float64)
-                signals = [
-                    Signal(
-                        samples=_channel_values(ch, path),
-                        timestamps=timestamps,
-                        name=ch.name,
-                        unit=ch.unit,
-                        comment=ch.description,
-                    )
-                    for ch in group.channels
-                ]
+                signals = _signals(group.channels, np.asarray(group.time_s, dtype=np.float64), path)
                 mdf.append(signals, acq_name=group.name, comment=group.comment)
             mdf.save(tmp, overwrite=True, add_history_block=False)
         finally:
@@ -179,17 +184,7 @@ def write_mdf4(run: SimulatedRun, path: Path) -> Path:
     daq = run.daq
     with atomic_path(path) as tmp:
         _check_lengths(daq, path)
-        timestamps = daq.time_s()
-        signals = [
-            Signal(
-                samples=_channel_values(ch, path),
-                timestamps=timestamps,
-                name=ch.name,
-                unit=ch.unit,
-                comment=ch.description,
-            )
-            for ch in daq.channels
-        ]
+        signals = _signals(daq.channels, daq.time_s(), path)
         mdf = MDF(version="4.10")
         try:
             _mdf_header(mdf, daq.start_time_ns, run.run_id)

@@ -19,6 +19,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+import rrd_rows
 from real_files import REAL, copy_real_files
 
 from pipeline.ingest_stage import ingest_campaign
@@ -423,45 +424,29 @@ def test_report_inputs_put_the_truth_on_the_features_clock(tpms_out):
     assert sorted(lite.wheel_speed.columns) == ["run", "speed_m_s", "time_ns"] and lite.tpms_truth.empty
 
 
-def _chunks(path: Path) -> dict[str, list[pa.RecordBatch]]:
-    from rerun.chunk import RrdReader
-
-    out: dict[str, list[pa.RecordBatch]] = {}
-    for chunk in RrdReader(path).stream():
-        out.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
-    return out
-
-
-def _scalar_rows(batches: list[pa.RecordBatch]) -> tuple[np.ndarray, np.ndarray]:
-    data = [b for b in batches if "Scalars:scalars" in b.schema.names and "time" in b.schema.names]
-    t = np.concatenate([b.column("time").cast(pa.int64()).to_numpy() for b in data])
-    values = np.concatenate(
-        [b.column("Scalars:scalars").flatten().to_numpy(zero_copy_only=False) for b in data]
-    )
-    return t, values
-
-
 def test_recording_holds_the_wheel_speed_entities(tpms_out):
     out, t0 = tpms_out
-    chunks = _chunks(out / "recordings" / f"{RUN}.rrd")
+    chunks = rrd_rows.chunks(out / "recordings" / f"{RUN}.rrd")
     steps = _steps(t0).to_pandas()
     start = IngestedStreams(out / "ingested" / f"run={RUN}").span_ns()[0]  # the run starts with the CAN log
     for wheel in WHEELS:
-        t, values = _scalar_rows(chunks[f"/wheel_speed/loss/{wheel}"])
+        t, values = rrd_rows.scalar_rows(chunks[f"/wheel_speed/loss/{wheel}"])
         finite = steps[f"loss_{wheel}"].notna()
         np.testing.assert_allclose(values, steps.loc[finite, f"loss_{wheel}"])
         np.testing.assert_array_equal(t, steps.time_ns[finite] - start)
     assert len(rec.WHEEL_SPEED_INDICATORS) == 9
     for name in rec.WHEEL_SPEED_INDICATORS:
-        _, values = _scalar_rows(chunks[f"/wheel_speed/indicators/{name}"])
+        _, values = rrd_rows.scalar_rows(chunks[f"/wheel_speed/indicators/{name}"])
         np.testing.assert_allclose(values, steps[name].dropna())
     for side in ("left", "right"):
-        assert len(_scalar_rows(chunks[f"/wheel_speed/slip_slope/{side}"])[1]) == len(steps)
+        assert len(rrd_rows.scalar_rows(chunks[f"/wheel_speed/slip_slope/{side}"])[1]) == len(steps)
     for name in rec.WHEEL_SPEED_DELTAS:
-        assert len(_scalar_rows(chunks[f"/wheel_speed/delta/{name}"])[1]) == int(steps[name].notna().sum())
-    _, lost = _scalar_rows(chunks["/wheel_speed/truth/loss/FL"])
+        assert len(rrd_rows.scalar_rows(chunks[f"/wheel_speed/delta/{name}"])[1]) == int(
+            steps[name].notna().sum()
+        )
+    _, lost = rrd_rows.scalar_rows(chunks["/wheel_speed/truth/loss/FL"])
     assert lost.max() == pytest.approx(0.2) and lost.min() == pytest.approx(0.0)
-    _, slope = _scalar_rows(chunks["/wheel_speed/truth/slip_slope/FR"])
+    _, slope = rrd_rows.scalar_rows(chunks["/wheel_speed/truth/slip_slope/FR"])
     assert set(np.unique(slope)) == {GRAVEL, ASPHALT}
     logs = [b for b in chunks["/wheel_speed/alarms"] if "TextLog:text" in b.schema.names]
     texts = [str(v) for b in logs for v in b.column("TextLog:text").flatten().to_pylist()]

@@ -17,6 +17,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+import rrd_rows
 from real_files import REAL, copy_real_files
 
 from pipeline.ingest_stage import ingest_campaign
@@ -25,6 +26,7 @@ from pipeline.report_inputs import load_report_inputs
 from pipeline.report_stage import write_run_report
 from reports import recording as rec  # sets the telemetry switches before rerun is imported
 from reports import vibration
+from reports.inputs import has_rows
 
 S = 1_000_000_000  # ns per s
 RUN = "kona"
@@ -187,9 +189,9 @@ def test_run_page_has_the_vibration_section(vibration_out):
 def test_a_run_without_vibration_tables_has_no_section(vibration_out):
     out, _ = vibration_out
     inputs = load_report_inputs(out, [RUN])
-    assert vibration.has_rows(inputs.vibration_modes, RUN)
-    assert not vibration.has_rows(inputs.vibration_modes, "other")
-    assert not vibration.has_rows(pd.DataFrame(), RUN)
+    assert has_rows(inputs.vibration_modes, RUN)
+    assert not has_rows(inputs.vibration_modes, "other")
+    assert not has_rows(pd.DataFrame(), RUN)
 
 
 def test_the_truth_is_aligned_by_the_best_circular_shift():
@@ -210,38 +212,20 @@ def test_run_section_without_psd_or_teeth_draws_only_the_modes(vibration_out):
     assert f"No vibration alarm in run {RUN}." in html and "dashed: the truth" not in html
 
 
-def _chunks(path: Path) -> dict[str, list[pa.RecordBatch]]:
-    from rerun.chunk import RrdReader
-
-    found: dict[str, list[pa.RecordBatch]] = {}
-    for chunk in RrdReader(path).stream():
-        found.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
-    return found
-
-
-def _scalar_rows(batches: list[pa.RecordBatch]) -> tuple[np.ndarray, np.ndarray]:
-    data = [b for b in batches if "Scalars:scalars" in b.schema.names and "time" in b.schema.names]
-    t = np.concatenate([b.column("time").cast(pa.int64()).to_numpy() for b in data])
-    values = np.concatenate(
-        [b.column("Scalars:scalars").flatten().to_numpy(zero_copy_only=False) for b in data]
-    )
-    return t, values
-
-
 def test_recording_holds_the_vibration_entities(vibration_out):
     out, t0 = vibration_out
-    chunks = _chunks(out / "recordings" / f"{RUN}.rrd")
+    chunks = rrd_rows.chunks(out / "recordings" / f"{RUN}.rrd")
     start = IngestedStreams(out / "ingested" / f"run={RUN}").span_ns()[0]
     for wheel in WHEELS:
         modes = _modes(t0, wheel).to_pandas()
         for method in ("ar2_rls", "fft"):
             rows = modes[modes.method == method]
-            t, values = _scalar_rows(chunks[f"/vibration/{wheel}/mode/{method}"])
+            t, values = rrd_rows.scalar_rows(chunks[f"/vibration/{wheel}/mode/{method}"])
             np.testing.assert_allclose(values, rows.freq_hz)
             np.testing.assert_array_equal(t, rows.time_ns - start)
-        _, loss = _scalar_rows(chunks[f"/vibration/{wheel}/psd_peak_loss"])
+        _, loss = rrd_rows.scalar_rows(chunks[f"/vibration/{wheel}/psd_peak_loss"])
         np.testing.assert_allclose(loss, _psd(t0, wheel).column("peak_loss").to_numpy())
-        _, true = _scalar_rows(chunks[f"/vibration/{wheel}/truth/mode"])
+        _, true = rrd_rows.scalar_rows(chunks[f"/vibration/{wheel}/truth/mode"])
         assert len(true) == round(DURATION_S / 0.1) and true.min() == (
             MODE_HZ - 5.0 if wheel == "FL" else MODE_HZ
         )

@@ -1,0 +1,28 @@
+"""Reading a Rerun recording back for the tests: its chunks per entity, and the scalar rows of one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+
+def chunks(path: Path) -> dict[str, list[pa.RecordBatch]]:
+    """Every chunk of the recording ``path`` as a record batch, by entity path."""
+    from rerun.chunk import RrdReader
+
+    found: dict[str, list[pa.RecordBatch]] = {}
+    for chunk in RrdReader(path).stream():
+        found.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    return found
+
+
+def scalar_rows(batches: list[pa.RecordBatch]) -> tuple[np.ndarray, np.ndarray]:
+    """The ``time`` (ns) and ``Scalars:scalars`` values of an entity's chunks, concatenated."""
+    data = [b for b in batches if "Scalars:scalars" in b.schema.names and "time" in b.schema.names]
+    t = np.concatenate([b.column("time").cast(pa.int64()).to_numpy() for b in data])
+    values = np.concatenate(
+        [b.column("Scalars:scalars").flatten().to_numpy(zero_copy_only=False) for b in data]
+    )
+    return t, values
