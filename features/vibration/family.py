@@ -69,6 +69,14 @@ def _tracks(
     edges = np.asarray(series.time_ns, dtype=np.int64)
     if len(edges) < 10 * count:
         raise RolesMissing(f"{series.role}: fewer than ten revolutions of tooth edges")
+    # the calibration numbers the teeth by counting edges: an edge out of order or a gap in the count
+    # (a logger that dropped edges) would shift every tooth after it, so such a record is refused
+    backwards = int(np.sum(np.diff(edges) <= 0))
+    if backwards:
+        raise RolesMissing(f"{series.role}: {backwards} tooth edges are not later than the one before")
+    gaps = int(np.sum(np.diff(np.asarray(series.values, dtype=np.float64)) != 1.0))
+    if gaps:
+        raise RolesMissing(f"{series.role}: the edge count does not step by one at {gaps} edges (edges lost)")
     calibration = teeth.calibrate(edges, count, params.tooth_memory_revs)
     middle, omega = teeth.compensated_speed(edges, count, calibration)
     fs = params.grid_rate_hz

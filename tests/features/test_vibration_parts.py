@@ -136,3 +136,31 @@ def test_the_psd_peak_of_a_softer_tire_is_lower_and_slower():
     assert np.median(soft.peak) < 0.7 * np.median(stiff.peak)
     loss = corner.peak_loss(stiff, int(30e9))
     assert np.all(np.abs(loss) < 0.6) and np.isnan(corner.peak_loss(stiff, 0)).all()
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [("reorder", "not later than the one before"), ("drop", "does not step by one")],
+)
+def test_a_damaged_edge_record_is_refused_with_its_reason(damage, message):
+    from features.family import FamilyContext, RoleSeries, RolesMissing
+    from features.vibration.family import compute
+
+    edges = _edges(20.0, _errors())
+    counts = np.arange(1, len(edges) + 1, dtype=np.float64)
+    if damage == "reorder":
+        edges[500], edges[501] = edges[501], edges[500]
+    else:
+        keep = np.ones(len(edges), dtype=bool)
+        keep[700] = False
+        edges, counts = edges[keep], counts[keep]
+
+    class Roles:
+        run_id = "damaged"
+
+        def load(self, roles):
+            series = RoleSeries("FL.tooth_count", edges, counts, "1", {"teeth": TEETH})
+            return {"FL.tooth_count": series} if "FL.tooth_count" in roles else {}
+
+    with pytest.raises(RolesMissing, match=message):
+        compute(Roles(), "FL", FamilyContext())
